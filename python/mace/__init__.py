@@ -1,0 +1,18 @@
+"""mace: fine-tune a generative prior into an approximate posterior with the cross-entropy method.
+
+See the README for a tour; the main entry points are :func:`mace.tune` and the modules
+:mod:`mace.scoring`, :mod:`mace.models`, :mod:`mace.tasks` and :mod:`mace.priors`.
+"""
+
+from __future__ import annotations
+
+from mace import scoring
+from mace._core import __version__
+from mace.errors import InputError, SimulationError
+
+__all__ = [
+    "InputError",
+    "SimulationError",
+    "__version__",
+    "scoring",
+]

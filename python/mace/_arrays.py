@@ -1,0 +1,103 @@
+"""Array conversion at the boundary between user data and the Rust core.
+
+Every scorer accepts numpy arrays, CPU (or CUDA) torch tensors and array-likes. They are
+converted at most once to a C-contiguous float32/float64 numpy array that the extension
+borrows zero-copy; results are handed back in the kind the caller gave (torch in, torch
+out, on the caller's device).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mace.errors import InputError
+
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Where an input came from, so that results can go back the same way."""
+
+    torch: bool
+    device: Any = None
+
+    def back(self, array: np.ndarray) -> Any:
+        """Return ``array`` as the kind of object the caller passed in."""
+        if not self.torch:
+            return array
+        import torch
+
+        out = torch.from_numpy(array)
+        if self.device is not None and self.device.type != "cpu":
+            out = out.to(self.device)
+        return out
+
+
+def _is_tensor(x: Any) -> bool:
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(x, torch.Tensor)
+
+
+def float_array(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.ndarray, Origin]:
+    """``x`` as a C-contiguous float32/float64 numpy array (one conversion at most).
+
+    float32 and float64 are kept (or cast to ``dtype`` when given); other real dtypes
+    (float16, bfloat16, integers) become float32. bool, complex and non-numeric data raise
+    :class:`~mace.InputError` naming ``arg``.
+    """
+    if _is_tensor(x):
+        import torch
+
+        origin = Origin(torch=True, device=x.device)
+        t = x.detach()
+        if t.dtype in (torch.bool, torch.complex64, torch.complex128) or t.is_complex():
+            raise InputError(f"{arg}: expected a real-valued float tensor, got dtype {t.dtype}")
+        if t.dtype not in (torch.float32, torch.float64):
+            t = t.to(torch.float32)
+        if t.device.type != "cpu":
+            t = t.cpu()
+        arr = t.numpy()
+    else:
+        origin = Origin(torch=False)
+        try:
+            arr = np.asarray(x)
+        except (TypeError, ValueError) as e:
+            raise InputError(f"{arg}: expected a numeric array, could not convert: {e}") from e
+    kind = arr.dtype.kind
+    if kind not in "fiu":
+        raise InputError(f"{arg}: expected a real-valued numeric array, got dtype {arr.dtype}")
+    want = dtype if dtype is not None else (arr.dtype if arr.dtype in _FLOATS else np.float32)
+    return np.ascontiguousarray(arr, dtype=want), origin
+
+
+def bool_array(x: Any, arg: str) -> np.ndarray:
+    """``x`` as a C-contiguous numpy bool array; other dtypes raise InputError."""
+    if _is_tensor(x):
+        x = x.detach().cpu().numpy()
+    arr = np.asarray(x)
+    if arr.dtype != np.bool_:
+        raise InputError(f"{arg}: expected a bool array, got dtype {arr.dtype}")
+    return np.ascontiguousarray(arr)
+
+
+def clouds(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.ndarray, Origin, bool]:
+    """A batch of 3-D point clouds ``(B, N, 3)``; a single cloud ``(N, 3)`` gets a batch axis.
+
+    Returns the array, its origin and whether the input was a single cloud.
+    """
+    arr, origin = float_array(x, arg, dtype)
+    if arr.ndim == 2:
+        single = True
+        arr = arr[None]
+    elif arr.ndim == 3:
+        single = False
+    else:
+        raise InputError(f"{arg}: expected shape (B, N, 3) or (N, 3), got {tuple(arr.shape)}")
+    if arr.shape[-1] != 3:
+        raise InputError(f"{arg}: last dimension must be 3 (xyz), got shape {tuple(arr.shape)}")
+    return arr, origin, single

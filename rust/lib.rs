@@ -1,0 +1,19 @@
+//! Scoring core of mace.
+//!
+//! Plain-Rust modules hold the math (reachable from `cargo test` and `cargo bench` without
+//! Python); the optional `python` feature adds a thin pyo3 layer on top ([`python`]).
+
+// The kernels index lanes explicitly (`for l in 0..LANES`): it is the shape LLVM vectorises
+// best and reads like the SIMD it becomes.
+#![allow(clippy::needless_range_loop)]
+
+pub mod chamfer;
+pub mod error;
+pub mod knn;
+pub mod layout;
+pub mod real;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::InputError;
