@@ -6,13 +6,19 @@ See the README for a tour; the main entry points are :func:`mace.tune` and the m
 
 from __future__ import annotations
 
-from mace import scoring
+from mace import models, scoring
 from mace._core import __version__
 from mace.errors import InputError, SimulationError
+from mace.tuning import Model, Task, TuneResult, tune
 
 __all__ = [
     "InputError",
+    "Model",
     "SimulationError",
+    "Task",
+    "TuneResult",
     "__version__",
+    "models",
     "scoring",
+    "tune",
 ]

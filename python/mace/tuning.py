@@ -1,0 +1,1047 @@
+"""The tuning engine: fine-tune a generative prior with the cross-entropy method.
+
+:func:`tune` runs the loop of SPEC §1 (MACE, CoRL 2023) and its two baselines,
+importance sampling (``method="is"``) and best-of-N (``method="best"``), on any model and
+task that satisfy the :class:`Model` and :class:`Task` protocols. It returns a
+:class:`TuneResult` holding the tuned copy of the model, the per-step :class:`History`, the
+best samples seen, and helpers to plot, save and load the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import json
+import math
+import numbers
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from mace._core import __version__ as _mace_version
+from mace.errors import InputError, SimulationError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["FORMAT_VERSION", "History", "Model", "Task", "TuneResult", "tune"]
+
+#: Version of the layout written by :meth:`TuneResult.save`.
+FORMAT_VERSION = 1
+
+Method = Literal["mace", "is", "best"]
+NanPolicy = Literal["raise", "zero"]
+#: ``callback(step, record)``; returning ``False`` (exactly) stops the run after that step.
+Callback = Callable[[int, dict[str, Any]], "bool | None"]
+
+_METHODS: tuple[str, ...] = ("mace", "is", "best")
+_NAN_POLICIES: tuple[str, ...] = ("raise", "zero")
+_STATE_FILE = "state.pt"
+_HISTORY_FILE = "history.npz"
+_META_FILE = "result.json"
+_BAR_INTERVAL = 0.1  # seconds between progress-bar refreshes
+
+
+# --------------------------------------------------------------------------------------------
+# Protocols
+# --------------------------------------------------------------------------------------------
+
+
+@runtime_checkable
+class Model(Protocol):
+    """A generative model :func:`tune` can fine-tune (duck-typed: no base class needed).
+
+    ``sample(n)`` draws ``n`` samples. It is called under :func:`torch.no_grad` (not
+    inference mode, so the samples can be fed to ``log_prob`` afterwards) and may return
+
+    * a :class:`torch.Tensor` of any shape ``(n, ...)`` — joint vectors ``(n, 7)``, point
+      clouds ``(n, 2048, 3)``, ...; or
+    * any object that supports ``len(obj) == n`` and ``obj[index]`` with a 1-D
+      ``torch.long`` index tensor, returning an object of the same kind — e.g. a dataclass
+      holding the decoded samples *and* the latents that produced them, so that ``log_prob``
+      can use a latent-space proxy. The engine never looks inside: it indexes the object to
+      form minibatches and elites and hands the result to ``log_prob`` and ``task.score``.
+      :meth:`TuneResult.best` additionally concatenates such objects: it uses a ``cat``
+      class/static method of the type when there is one (``type(obj).cat(list_of_objs)``),
+      concatenates the tensor fields of a dataclass otherwise, and moves them to the CPU
+      with ``obj.cpu()`` when the type has that method.
+
+    ``log_prob(x)`` returns the ``(len(x),)`` log-likelihoods (or a proxy) of samples ``x``
+    (a result of ``sample`` indexed as above), differentiable in the tunable parameters.
+
+    ``tunable_parameters()`` returns the leaf tensors (``requires_grad=True``) that Adam
+    updates; everything else stays frozen. The parameters' device is where tuning runs.
+
+    The model must survive :func:`copy.deepcopy`: :func:`tune` tunes a copy.
+    """
+
+    def sample(self, n: int) -> Any:
+        """Draw ``n`` samples (a Tensor ``(n, ...)`` or an indexable batch object)."""
+        ...
+
+    def log_prob(self, x: Any) -> Tensor:
+        """Log-likelihood (or proxy) of each sample, shape ``(len(x),)``."""
+        ...
+
+    def tunable_parameters(self) -> Iterable[Tensor]:
+        """The tensors to tune."""
+        ...
+
+
+@runtime_checkable
+class Task(Protocol):
+    """Simulator plus score: ``score(x)`` maps samples to scores in [0, 1] (1 = perfect).
+
+    ``x`` is whatever the model's ``sample`` returned (all samples of a draw in one call).
+    The result may be a Tensor or anything :func:`torch.as_tensor` accepts (e.g. a numpy
+    array from the Rust scorers) of shape ``(len(x),)``.
+    """
+
+    def score(self, x: Any) -> Any:
+        """Scores of shape ``(len(x),)`` in [0, 1]."""
+        ...
+
+
+# --------------------------------------------------------------------------------------------
+# History and result
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class History:
+    """Per-step record of a run, one numpy array per column, all of length ``len(history)``.
+
+    Attributes:
+        step: step index (int64), 0-based.
+        mean: mean score of the step's minibatch (for ``"best"``: of the step's draw).
+        max: best score of the minibatch.
+        threshold: elite threshold, the ⌊quantile·batch⌋-th best score of the minibatch
+            (the lowest elite score; for ``"is"`` a diagnostic only, no cut is made).
+        loss: the loss that was minimised (NaN for ``"best"``).
+        elapsed: wall-clock seconds since the start of the run, at the end of the step.
+        n_bad: NaN / inf / out-of-range scores set to 0 by ``nan_policy="zero"`` (int64),
+            counted at the step that drew them (a resampling step).
+        resampled: whether new samples were drawn at this step (bool).
+    """
+
+    step: np.ndarray
+    mean: np.ndarray
+    max: np.ndarray
+    threshold: np.ndarray
+    loss: np.ndarray
+    elapsed: np.ndarray
+    n_bad: np.ndarray
+    resampled: np.ndarray
+
+    COLUMNS: ClassVar[tuple[str, ...]] = (
+        "step",
+        "mean",
+        "max",
+        "threshold",
+        "loss",
+        "elapsed",
+        "n_bad",
+        "resampled",
+    )
+    _DTYPES: ClassVar[dict[str, Any]] = {
+        "step": np.int64,
+        "n_bad": np.int64,
+        "resampled": np.bool_,
+    }
+
+    def __post_init__(self) -> None:
+        lengths = set()
+        for name in self.COLUMNS:
+            arr = np.asarray(getattr(self, name), dtype=self._DTYPES.get(name, np.float64))
+            object.__setattr__(self, name, arr)
+            lengths.add(arr.shape)
+        if len(lengths) > 1 or any(len(s) != 1 for s in lengths):
+            raise InputError(f"History columns must be 1-D of equal length, got {lengths}")
+
+    def __len__(self) -> int:
+        return int(self.step.shape[0])
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        """The columns as a ``{name: array}`` dict (e.g. for ``pandas.DataFrame``)."""
+        return {name: getattr(self, name) for name in self.COLUMNS}
+
+    def __repr__(self) -> str:
+        if len(self) == 0:
+            return "History(0 steps)"
+        return (
+            f"History({len(self)} steps, mean {self.mean[0]:.3f} -> {self.mean[-1]:.3f}, "
+            f"max {self.max.max():.3f})"
+        )
+
+
+class TuneResult:
+    """What :func:`tune` returns.
+
+    Attributes:
+        model: the tuned copy of the model (the model passed to :func:`tune` is untouched;
+            for ``method="best"`` an unchanged copy).
+        history: the per-step :class:`History`.
+        interrupted: True when the run was stopped by Ctrl-C (``KeyboardInterrupt``); the
+            result then holds everything up to the last completed step.
+        stopped_early: True when ``callback`` returned False.
+        method: ``"mace"``, ``"is"`` or ``"best"``.
+        config: the arguments of the run (JSON-serialisable).
+        timings: seconds spent in ``total``, ``sample`` (model.sample), ``score``
+            (task.score), ``log_prob`` (model.log_prob, incl. the frozen prior for ``"is"``),
+            ``optimizer`` (backward + Adam step) and ``overhead`` (the rest: the loop itself).
+            On CUDA the split is approximate (kernels run asynchronously).
+    """
+
+    def __init__(
+        self,
+        *,
+        model: Any,
+        history: History,
+        interrupted: bool,
+        stopped_early: bool,
+        method: str,
+        config: dict[str, Any],
+        timings: dict[str, float],
+        best_buffer: _BestBuffer,
+    ) -> None:
+        self.model = model
+        self.history = history
+        self.interrupted = interrupted
+        self.stopped_early = stopped_early
+        self.method = method
+        self.config = config
+        self.timings = timings
+        self._best = best_buffer
+
+    def __repr__(self) -> str:
+        flags = " interrupted" if self.interrupted else ""
+        flags += " stopped_early" if self.stopped_early else ""
+        return (
+            f"TuneResult(method={self.method!r}, steps={len(self.history)}, "
+            f"time={self.timings.get('total', float('nan')):.2f}s{flags})"
+        )
+
+    def best(self, n: int = 1) -> tuple[Any, Tensor]:
+        """The ``n`` best samples seen over the whole run and their scores, best first.
+
+        Every drawn sample is a candidate (not only minibatches). At most ``config["samples"]``
+        samples are kept (on the CPU), so ``n`` larger than that returns all kept samples.
+
+        Returns:
+            ``(samples, scores)``: samples as the model returned them (a Tensor
+            ``(m, ...)`` or the model's batch object) and a float64 ``(m,)`` tensor,
+            ``m = min(n, kept)``.
+        """
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+            raise InputError(f"n must be an integer >= 1, got {n!r}")
+        return self._best.top(int(n))
+
+    def plot(self, axes: Any = None) -> tuple[Figure, Any]:
+        """Score curves (mean, max, elite threshold) and the loss, against the step.
+
+        Args:
+            axes: None (a new figure with two panels: scores, loss), a single matplotlib
+                ``Axes`` (scores only) or a sequence of one or two ``Axes``.
+
+        Returns:
+            ``(fig, axes)``: the figure and the axes that were drawn on.
+        """
+        import matplotlib.pyplot as plt
+
+        if axes is None:
+            fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.6), constrained_layout=True)
+        ax_list = list(np.asarray(axes, dtype=object).ravel())
+        if not ax_list or len(ax_list) > 2:
+            raise InputError(f"axes must be one Axes or a sequence of 1 or 2, got {len(ax_list)}")
+        fig = ax_list[0].figure
+        h = self.history
+        ax = ax_list[0]
+        ax.plot(h.step, h.mean, label="mean")
+        ax.plot(h.step, h.max, label="max")
+        ax.plot(h.step, h.threshold, label="elite threshold")
+        ax.set_xlabel("step")
+        ax.set_ylabel("score")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(f"method={self.method!r}")
+        ax.legend(loc="lower right")
+        if len(ax_list) == 2:
+            ax = ax_list[1]
+            if self.method == "best":
+                ax.text(0.5, 0.5, "no loss (method='best')", ha="center", va="center")
+                ax.set_axis_off()
+            else:
+                ax.plot(h.step, h.loss, color="C3")
+                ax.set_xlabel("step")
+                ax.set_ylabel("loss")
+        return fig, axes
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the run to the directory ``path`` (created if needed; files overwritten).
+
+        Layout (format_version 1)::
+
+            path/result.json   format_version, mace_version, method, config, flags, timings,
+                               model_state ("state_dict" or "tunable_parameters")
+            path/history.npz   one array per History column (np.load(allow_pickle=False))
+            path/state.pt      torch.save of {"model": {name: tensor}, "best_scores": tensor,
+                               "best_samples": tensor (only when samples are tensors)};
+                               readable with torch.load(weights_only=True)
+
+        The model's tensors are its ``state_dict()`` when it has ``state_dict`` and
+        ``load_state_dict``, otherwise its ``tunable_parameters()`` by position ("0", "1",
+        ...). No code is pickled: :meth:`load` needs a freshly built model of the same kind.
+
+        Returns:
+            the directory as a :class:`~pathlib.Path`.
+        """
+        root = Path(path)
+        root.mkdir(parents=True, exist_ok=True)
+        kind, tensors = _model_state(self.model)
+        state: dict[str, Any] = {"model": tensors}
+        samples, scores = self._best.merged()
+        state["best_scores"] = scores.clone()
+        saved_samples = isinstance(samples, Tensor)
+        if saved_samples:
+            state["best_samples"] = samples.detach().cpu().clone()
+        torch.save(state, root / _STATE_FILE)
+        np.savez(root / _HISTORY_FILE, **self.history.to_dict())  # type: ignore[arg-type]
+        meta = {
+            "format_version": FORMAT_VERSION,
+            "mace_version": _mace_version,
+            "method": self.method,
+            "config": self.config,
+            "interrupted": self.interrupted,
+            "stopped_early": self.stopped_early,
+            "timings": self.timings,
+            "model_state": kind,
+            "model_class": _qualname(self.model),
+            "best_samples_saved": saved_samples,
+            "best_keep": self._best.keep,
+        }
+        (root / _META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+        return root
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], model: Any) -> TuneResult:
+        """Read a run written by :meth:`save`, restoring its tensors into ``model``.
+
+        Args:
+            path: the directory given to :meth:`save`.
+            model: a freshly built model of the same kind (same architecture); its
+                parameters are overwritten in place and it becomes ``result.model``.
+
+        Raises:
+            InputError: unknown format version, missing files, or a model whose
+                parameters do not match the saved ones.
+        """
+        root = Path(path)
+        meta_file = root / _META_FILE
+        if not meta_file.is_file():
+            raise InputError(f"path {str(root)!r} holds no saved TuneResult ({_META_FILE})")
+        meta = json.loads(meta_file.read_text())
+        version = meta.get("format_version")
+        if version != FORMAT_VERSION:
+            raise InputError(
+                f"path {str(root)!r} has format_version {version!r}; this mace reads "
+                f"{FORMAT_VERSION}"
+            )
+        state = torch.load(root / _STATE_FILE, map_location="cpu", weights_only=True)
+        _restore_model(model, meta["model_state"], state["model"])
+        with np.load(root / _HISTORY_FILE, allow_pickle=False) as npz:
+            history = History(**{name: npz[name] for name in History.COLUMNS})
+        buffer = _BestBuffer(int(meta.get("best_keep", 1)))
+        if meta.get("best_samples_saved") and len(state["best_scores"]):
+            buffer.update(state["best_samples"], state["best_scores"], torch.device("cpu"))
+        return cls(
+            model=model,
+            history=history,
+            interrupted=bool(meta["interrupted"]),
+            stopped_early=bool(meta["stopped_early"]),
+            method=str(meta["method"]),
+            config=dict(meta["config"]),
+            timings={k: float(v) for k, v in meta["timings"].items()},
+            best_buffer=buffer,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# The loop
+# --------------------------------------------------------------------------------------------
+
+
+def tune(
+    model: Model,
+    task: Task,
+    *,
+    steps: int,
+    samples: int,
+    resample_every: int,
+    batch: int | None = None,
+    quantile: float,
+    lr: float,
+    method: Method = "mace",
+    seed: int = 0,
+    progress: bool = True,
+    callback: Callback | None = None,
+    nan_policy: NanPolicy = "raise",
+) -> TuneResult:
+    """Fine-tune ``model`` so that its samples score high on ``task``.
+
+    ``method="mace"`` (SPEC §1): every ``resample_every`` steps, draw ``samples`` samples
+    from the current model (no grad) and score them in one ``task.score`` call. Each step
+    takes the next minibatch of ``batch`` samples from a stream of fresh random permutations
+    of that draw (a new permutation per draw; when one is used up before the next draw, the
+    stream continues with another permutation of the same samples, so every sample is seen
+    and minibatches always have ``batch`` samples), keeps its ⌊quantile·batch⌋ (at least 1)
+    best as elites and makes one Adam step on ``−mean log p(elites)``.
+
+    ``method="is"``: the importance-sampling baseline, no elite cut; the loss is
+    ``−mean_i ŵ_i log p(x_i; θ)`` over the minibatch with the detached, *self-normalised*
+    weights ``ŵ_i = w_i / mean_j w_j``, ``w_i = S_i p(x_i; θ0) / p(x_i; θ)`` (θ0: a frozen
+    copy of the model as given), computed in log space with a softmax. Normalising makes the
+    step size independent of the evidence's scale (Σ w can be astronomically small or large)
+    and cannot overflow; it does not move the fixed point: at p(·; θ) = the posterior
+    ∝ S·p0, all w_i are equal and the normalised weights are exactly 1. A minibatch whose
+    scores are all 0 contributes a zero gradient. (The samples of a draw are weighted with
+    the current θ, as in the formula above, also on the K−1 steps after the draw.)
+
+    ``method="best"``: no tuning; ``steps`` draws of ``samples`` samples from the model as
+    given, each scored, keeping the best (see :meth:`TuneResult.best` and ``timings``).
+    ``batch``, ``resample_every``, ``lr`` are validated but unused; the threshold column
+    uses ⌊quantile·samples⌋.
+
+    Args:
+        model: a :class:`Model`; never modified (a deep copy is tuned).
+        task: a :class:`Task`.
+        steps: number of gradient steps (``"best"``: number of draws), >= 1.
+        samples: samples per draw (N), >= 1.
+        resample_every: gradient steps per draw (K), >= 1.
+        batch: minibatch size (B), 1 <= B <= N; default ``max(1, N // 2)``.
+        quantile: elite fraction q in (0, 1].
+        lr: Adam learning rate, > 0.
+        method: ``"mace"``, ``"is"`` or ``"best"``.
+        seed: seeds torch's generators (CPU, and the model's CUDA device) inside a forked
+            RNG context — the caller's global RNG state is left as it was — and a dedicated
+            generator for the minibatch permutations. Same seed, same CPU run.
+        progress: show a tqdm bar with the mean and elite-threshold scores.
+        callback: ``callback(step, record)`` after every step, ``record`` a dict with the
+            History columns of that step; returning ``False`` stops the run.
+        nan_policy: ``"raise"``: a NaN / inf / out-of-[0, 1] score raises
+            :class:`~mace.errors.SimulationError`; ``"zero"``: such scores count as 0 and
+            are counted in ``history.n_bad``.
+
+    Returns:
+        a :class:`TuneResult`. Ctrl-C returns the partial result with ``interrupted=True``.
+
+    Raises:
+        InputError: a bad argument (the message names it).
+        SimulationError: bad scores (``nan_policy="raise"``) or scores of the wrong shape.
+    """
+    _check_duck(model, "model", ("sample", "log_prob", "tunable_parameters"))
+    _check_duck(task, "task", ("score",))
+    steps = _check_int("steps", steps)
+    samples = _check_int("samples", samples)
+    resample_every = _check_int("resample_every", resample_every)
+    if batch is None:
+        batch = max(1, samples // 2)
+    batch = _check_int("batch", batch)
+    if batch > samples:
+        raise InputError(f"batch must be <= samples ({samples}), got {batch}")
+    quantile = _check_real("quantile", quantile)
+    if not 0.0 < quantile <= 1.0:
+        raise InputError(f"quantile must be in (0, 1], got {quantile!r}")
+    lr = _check_real("lr", lr)
+    if not lr > 0.0:
+        raise InputError(f"lr must be > 0, got {lr!r}")
+    if not isinstance(method, str) or method not in _METHODS:
+        raise InputError(f"method must be one of {_METHODS}, got {method!r}")
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise InputError(f"seed must be an integer, got {seed!r}")
+    if not -(2**63) <= seed < 2**64:
+        raise InputError(f"seed must be in [-2**63, 2**64), got {seed!r}")
+    seed = int(seed)
+    if callback is not None and not callable(callback):
+        raise InputError(f"callback must be callable or None, got {type(callback).__name__}")
+    if not isinstance(nan_policy, str) or nan_policy not in _NAN_POLICIES:
+        raise InputError(f"nan_policy must be one of {_NAN_POLICIES}, got {nan_policy!r}")
+
+    try:
+        tuned = copy.deepcopy(model)
+    except Exception as e:  # noqa: BLE001 - any failure means the model cannot be tuned
+        raise InputError(f"model must support copy.deepcopy: {type(e).__name__}: {e}") from e
+    params = _tunable(tuned, require_grad=method != "best")
+    device = params[0].device if params else torch.device("cpu")
+    reference = copy.deepcopy(model) if method == "is" else None
+
+    config: dict[str, Any] = {
+        "steps": steps,
+        "samples": samples,
+        "resample_every": resample_every,
+        "batch": batch,
+        "quantile": quantile,
+        "lr": lr,
+        "method": method,
+        "seed": seed,
+        "nan_policy": nan_policy,
+        "model_class": _qualname(model),
+        "task_class": _qualname(task),
+    }
+    loop = _Loop(
+        tuned,
+        task,
+        reference,
+        params,
+        device,
+        steps=steps,
+        samples=samples,
+        period=resample_every,
+        batch=batch,
+        quantile=quantile,
+        lr=lr,
+        method=method,
+        seed=seed,
+        progress=bool(progress),
+        callback=callback,
+        nan_policy=nan_policy,
+    )
+    loop.run()
+    return TuneResult(
+        model=tuned,
+        history=loop.history(),
+        interrupted=loop.interrupted,
+        stopped_early=loop.stopped_early,
+        method=method,
+        config=config,
+        timings=loop.timings(),
+        best_buffer=loop.best,
+    )
+
+
+class _Loop:
+    """State of one run; :meth:`run` is the only loop over steps."""
+
+    def __init__(
+        self,
+        model: Any,
+        task: Any,
+        reference: Any,
+        params: list[Tensor],
+        device: torch.device,
+        *,
+        steps: int,
+        samples: int,
+        period: int,
+        batch: int,
+        quantile: float,
+        lr: float,
+        method: str,
+        seed: int,
+        progress: bool,
+        callback: Callback | None,
+        nan_policy: str,
+    ) -> None:
+        self.model = model
+        self.task = task
+        self.reference = reference
+        self.params = params
+        self.device = device
+        self.steps = steps
+        self.samples = samples
+        self.period = 1 if method == "best" else period
+        self.batch = samples if method == "best" else batch
+        self.n_elite = max(1, math.floor(quantile * self.batch + 1e-9))
+        self.lr = lr
+        self.method = method
+        self.seed = seed
+        self.progress = progress
+        self.callback = callback
+        self.nan_policy = nan_policy
+        self.best = _BestBuffer(samples)
+        self.interrupted = False
+        self.stopped_early = False
+        self.done = 0
+        self.rows: list[Tensor] = []
+        self.elapsed = np.zeros(steps)
+        self.n_bad = np.zeros(steps, dtype=np.int64)
+        self.resampled = np.zeros(steps, dtype=bool)
+        self.t_sample = self.t_score = self.t_log_prob = self.t_optimizer = 0.0
+        self.t_total = 0.0
+
+    def run(self) -> None:
+        from tqdm.auto import tqdm
+
+        opt = torch.optim.Adam(self.params, lr=self.lr) if self.method != "best" else None
+        perm_gen = torch.Generator().manual_seed(_derived_seed(self.seed, 1))
+        next_bar = 0.0  # perf_counter time of the next progress-bar refresh
+        nan_loss = torch.tensor(float("nan"), dtype=torch.float64)
+        x: Any = None
+        scores = stream = lp_ref = torch.empty(0)
+        index_device = self.device
+        perf = time.perf_counter
+        bar = tqdm(
+            total=self.steps,
+            desc=f"mace[{self.method}]",
+            disable=not self.progress,
+            dynamic_ncols=True,
+        )
+        t0 = perf()
+        try:
+            with _seeded(self.seed, self.device):
+                for t in range(self.steps):
+                    j = t % self.period
+                    # --- draw and score (every `period` steps) ---------------------------
+                    if j == 0:
+                        ta = perf()
+                        with torch.no_grad():
+                            x = self.model.sample(self.samples)
+                        tb = perf()
+                        if isinstance(x, Tensor):
+                            x = x.detach()
+                            index_device = x.device
+                        _check_length(x, self.samples, t)
+                        with torch.no_grad():
+                            raw = self.task.score(x)
+                        tc = perf()
+                        self.t_sample += tb - ta
+                        self.t_score += tc - tb
+                        scores, n_bad = _as_scores(raw, self.samples, t, self.nan_policy)
+                        scores = scores.to(index_device)
+                        self.n_bad[t] = n_bad
+                        self.resampled[t] = True
+                        self.best.update(x, scores, index_device)
+                        if self.method != "best":
+                            n_rows = min(self.period, self.steps - t)
+                            stream = _index_stream(perm_gen, self.samples, self.batch, n_rows)
+                            stream = stream.to(index_device)
+                        if self.reference is not None:
+                            td = perf()
+                            with torch.no_grad():
+                                lp_ref = self.reference.log_prob(x)
+                            _check_log_prob(lp_ref, self.samples, "frozen prior's log_prob")
+                            # the θ-independent part of log w: log S + log p(x; θ0)
+                            lp_ref = scores.log() + lp_ref.detach().to(index_device, torch.float64)
+                            self.t_log_prob += perf() - td
+                    # --- one step ----------------------------------------------------------
+                    if self.method == "best":
+                        sb = scores
+                        top = torch.topk(sb, self.n_elite)
+                        loss_t = nan_loss
+                    else:
+                        idx = stream[j]
+                        sb = scores[idx]
+                        top = torch.topk(sb, self.n_elite)
+                        chosen = idx[top.indices] if self.method == "mace" else idx
+                        xb = x[chosen]
+                        ta = perf()
+                        lp = self.model.log_prob(xb)
+                        tb = perf()
+                        _check_log_prob(lp, len(chosen), "model.log_prob")
+                        if self.method == "mace":
+                            loss = -lp.mean()
+                        else:  # "is": self-normalised importance weights, in log space
+                            log_w = lp_ref[idx] - lp.detach().to(torch.float64)
+                            w = torch.softmax(log_w, dim=0).nan_to_num_(0.0) * self.batch
+                            loss = -(w.to(lp.dtype) * lp).mean()
+                        tc = perf()
+                        assert opt is not None
+                        opt.zero_grad(set_to_none=True)
+                        loss.backward()
+                        opt.step()
+                        self.t_log_prob += tb - ta
+                        self.t_optimizer += perf() - tc
+                        loss_t = loss.detach().to(torch.float64)
+                    vals = top.values
+                    row = torch.stack([sb.mean(), vals[0], vals[-1], loss_t.to(sb.device)])
+                    # --- record ------------------------------------------------------------
+                    self.rows.append(row)
+                    self.elapsed[t] = perf() - t0
+                    self.done = t + 1
+                    # floats only when someone looks at them (a device sync on CUDA); the
+                    # bar is refreshed at most every _BAR_INTERVAL seconds and at the end
+                    show = self.progress and (self.elapsed[t] >= next_bar or t + 1 == self.steps)
+                    if show or self.callback is not None:
+                        mean, best, thr, loss_f = row.tolist()
+                        if show:
+                            bar.set_postfix(mean=f"{mean:.3f}", elite=f"{thr:.3f}", refresh=False)
+                            bar.update(t + 1 - bar.n)
+                            next_bar = self.elapsed[t] + _BAR_INTERVAL
+                        if self.callback is not None:
+                            record = {
+                                "step": t,
+                                "mean": mean,
+                                "max": best,
+                                "threshold": thr,
+                                "loss": loss_f,
+                                "elapsed": float(self.elapsed[t]),
+                                "n_bad": int(self.n_bad[t]),
+                                "resampled": bool(self.resampled[t]),
+                            }
+                            if self.callback(t, record) is False:
+                                self.stopped_early = True
+                                break
+        except KeyboardInterrupt:
+            self.interrupted = True
+        finally:
+            self.t_total = perf() - t0
+            if self.progress and self.done > bar.n:
+                bar.update(self.done - bar.n)
+            bar.close()
+
+    def history(self) -> History:
+        n = self.done
+        if self.rows:
+            table = torch.stack(self.rows[:n]).cpu().numpy()
+        else:
+            table = np.zeros((0, 4))
+        return History(
+            step=np.arange(n, dtype=np.int64),
+            mean=table[:, 0],
+            max=table[:, 1],
+            threshold=table[:, 2],
+            loss=table[:, 3],
+            elapsed=self.elapsed[:n].copy(),
+            n_bad=self.n_bad[:n].copy(),
+            resampled=self.resampled[:n].copy(),
+        )
+
+    def timings(self) -> dict[str, float]:
+        parts = {
+            "sample": self.t_sample,
+            "score": self.t_score,
+            "log_prob": self.t_log_prob,
+            "optimizer": self.t_optimizer,
+        }
+        overhead = max(0.0, self.t_total - sum(parts.values()))
+        return {"total": self.t_total, **parts, "overhead": overhead}
+
+
+# --------------------------------------------------------------------------------------------
+# Best-samples buffer
+# --------------------------------------------------------------------------------------------
+
+
+class _BestBuffer:
+    """Running top-``keep`` of all scored samples, kept on the CPU (bounded memory).
+
+    Stored as chunks ``(samples, scores, index_device)``; chunks of tensors (or of batch
+    objects that can be concatenated) are merged into one after each update. Only samples
+    that enter the buffer are copied off the device.
+    """
+
+    def __init__(self, keep: int) -> None:
+        self.keep = max(1, keep)
+        self.chunks: list[tuple[Any, Tensor, torch.device]] = []
+        self._mergeable = True
+        self._worst = -math.inf  # lowest kept score
+
+    def __len__(self) -> int:
+        return sum(len(c[1]) for c in self.chunks)
+
+    def update(self, x: Any, scores: Tensor, index_device: torch.device) -> None:
+        new_scores = scores.detach().to("cpu", torch.float64)
+        n_old = len(self)
+        # candidates of the new draw: at most `keep`, and better than the worst kept one
+        # when the buffer is full (late in a run, few new samples qualify)
+        cand = torch.arange(len(new_scores))
+        if n_old >= self.keep:
+            cand = (new_scores > self._worst).nonzero().squeeze(1)
+            if len(cand) == 0:
+                return
+        if len(cand) > self.keep:
+            cand = cand[torch.topk(new_scores[cand], self.keep).indices]
+        cand_scores = new_scores[cand]
+        all_scores = torch.cat([*(c[1] for c in self.chunks), cand_scores])
+        kept = torch.topk(all_scores, min(self.keep, len(all_scores))).indices
+        mask = torch.zeros(len(all_scores), dtype=torch.bool)
+        mask[kept] = True
+        chunks: list[tuple[Any, Tensor, torch.device]] = []
+        offset = 0
+        for cx, cs, dev in self.chunks:  # a single chunk unless samples cannot be merged
+            m = mask[offset : offset + len(cs)]
+            offset += len(cs)
+            if bool(m.all()):
+                chunks.append((cx, cs, dev))
+            elif bool(m.any()):
+                sel = m.nonzero().squeeze(1)
+                chunks.append((cx[sel.to(dev)], cs[sel], dev))
+        sel = mask[offset:].nonzero().squeeze(1)
+        if len(sel):
+            sub, moved = _to_cpu(x[cand[sel].to(index_device)])
+            chunks.append((sub, cand_scores[sel], torch.device("cpu") if moved else index_device))
+        self.chunks = chunks
+        if self._mergeable and len(chunks) > 1:
+            try:
+                merged = _concat([c[0] for c in chunks])
+            except TypeError:
+                self._mergeable = False
+            else:
+                self.chunks = [(merged, torch.cat([c[1] for c in chunks]), chunks[0][2])]
+        self._worst = float(all_scores[kept].min())
+
+    def merged(self) -> tuple[Any, Tensor]:
+        if not self.chunks:
+            return None, torch.empty(0, dtype=torch.float64)
+        if len(self.chunks) == 1:
+            return self.chunks[0][0], self.chunks[0][1]
+        try:
+            merged = _concat([c[0] for c in self.chunks])
+        except TypeError as e:
+            raise TypeError(
+                f"cannot concatenate sample batches of type {type(self.chunks[0][0]).__name__}: "
+                "give the type a `cat(list)` class method or make it a dataclass of tensors"
+            ) from e
+        return merged, torch.cat([c[1] for c in self.chunks])
+
+    def top(self, n: int) -> tuple[Any, Tensor]:
+        samples, scores = self.merged()
+        if samples is None:
+            raise RuntimeError("no samples were scored before the run stopped")
+        order = torch.sort(scores, descending=True, stable=True).indices[:n]
+        if isinstance(samples, Tensor):
+            return samples[order], scores[order]
+        dev = self.chunks[0][2] if len(self.chunks) == 1 else torch.device("cpu")
+        return samples[order.to(dev)], scores[order]
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _qualname(obj: Any) -> str:
+    cls = type(obj)
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def _check_duck(obj: Any, name: str, methods: tuple[str, ...]) -> None:
+    missing = [m for m in methods if not callable(getattr(obj, m, None))]
+    if missing:
+        wanted = ", ".join(f"{m}()" for m in methods)
+        raise InputError(
+            f"{name} must have the methods {wanted}; {type(obj).__name__} lacks "
+            + ", ".join(missing)
+        )
+
+
+def _check_int(name: str, value: Any, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_real(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise InputError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _tunable(model: Any, *, require_grad: bool) -> list[Tensor]:
+    try:
+        params = list(model.tunable_parameters())
+    except Exception as e:  # noqa: BLE001 - report any failure as a bad model
+        raise InputError(f"model.tunable_parameters() failed: {type(e).__name__}: {e}") from e
+    for i, p in enumerate(params):
+        if not isinstance(p, Tensor):
+            raise InputError(
+                f"model.tunable_parameters() must yield tensors; item {i} is {type(p).__name__}"
+            )
+    if not require_grad:
+        return params
+    if not params:
+        raise InputError("model.tunable_parameters() returned no tensors: nothing to tune")
+    for i, p in enumerate(params):
+        if not (p.is_leaf and p.requires_grad):
+            raise InputError(
+                f"model.tunable_parameters() item {i} must be a leaf tensor with requires_grad=True"
+            )
+    devices = {p.device for p in params}
+    if len(devices) > 1:
+        raise InputError(f"model's tunable parameters are on several devices: {devices}")
+    return params
+
+
+def _check_length(x: Any, n: int, step: int) -> None:
+    try:
+        length = int(x.shape[0]) if isinstance(x, Tensor) else len(x)
+    except (TypeError, IndexError) as e:
+        raise InputError(
+            "model.sample(n) must return a Tensor of shape (n, ...) or an object with "
+            f"__len__ and __getitem__, got {type(x).__name__}"
+        ) from e
+    if length != n:
+        raise InputError(f"model.sample({n}) returned {length} samples at step {step}")
+
+
+def _check_log_prob(lp: Any, n: int, what: str) -> None:
+    if not isinstance(lp, Tensor) or lp.shape != (n,):
+        shape = tuple(lp.shape) if isinstance(lp, Tensor) else type(lp).__name__
+        raise InputError(f"{what} must return a tensor of shape ({n},), got {shape}")
+
+
+def _as_scores(raw: Any, n: int, step: int, nan_policy: str) -> tuple[Tensor, int]:
+    """Validate ``task.score`` output; returns float64 scores and the number of bad ones."""
+    if isinstance(raw, Tensor):
+        s = raw.detach()
+    else:
+        try:
+            s = torch.as_tensor(np.asarray(raw))
+        except (TypeError, ValueError, RuntimeError) as e:
+            raise SimulationError(
+                f"task.score must return a tensor or array of shape ({n},), got "
+                f"{type(raw).__name__} at step {step}"
+            ) from e
+    if s.shape != (n,):
+        raise SimulationError(
+            f"task.score returned shape {tuple(s.shape)} at step {step}; expected ({n},), "
+            "one score per sample"
+        )
+    if s.is_complex() or not (s.is_floating_point() or s.dtype == torch.bool or _is_int(s)):
+        raise SimulationError(f"task.score returned dtype {s.dtype} at step {step}")
+    s = s.to(torch.float64)
+    finite = torch.isfinite(s)
+    bad = ~finite | (s < 0) | (s > 1)
+    n_bad = int(bad.sum())
+    if n_bad:
+        if nan_policy == "raise":
+            n_nan = int(torch.isnan(s).sum())
+            n_inf = int(torch.isinf(s).sum())
+            raise SimulationError(
+                f"task.score returned {n_bad} bad scores of {n} at step {step}: {n_nan} NaN, "
+                f"{n_inf} inf, {n_bad - n_nan - n_inf} outside [0, 1]; scores must be finite "
+                "and in [0, 1] (pass nan_policy='zero' to count them as 0)"
+            )
+        s = s.masked_fill(bad, 0.0)
+    return s, n_bad
+
+
+def _is_int(t: Tensor) -> bool:
+    return not t.is_floating_point() and not t.is_complex() and t.dtype != torch.bool
+
+
+def _index_stream(gen: torch.Generator, n: int, batch: int, rows: int) -> Tensor:
+    """``rows`` minibatches of ``batch`` indices from concatenated random permutations of n."""
+    need = rows * batch
+    perms = [torch.randperm(n, generator=gen) for _ in range(-(-need // n))]
+    return torch.cat(perms)[:need].view(rows, batch)
+
+
+def _derived_seed(seed: int, stream: int) -> int:
+    """A seed for an auxiliary generator, decorrelated from ``seed`` itself.
+
+    Two mt19937 generators seeded alike produce the same bits: the minibatch permutations
+    would then be correlated with the samples (and bias the fit). SeedSequence mixes them.
+    """
+    state = np.random.SeedSequence([seed % 2**64, stream]).generate_state(1, np.uint64)
+    return int(state[0])
+
+
+@contextlib.contextmanager
+def _seeded(seed: int, device: torch.device) -> Iterator[None]:
+    """Seed torch's CPU generator (and ``device``'s, if CUDA) without leaking the state."""
+    cuda = device.type == "cuda"
+    index = (
+        (device.index if device.index is not None else torch.cuda.current_device()) if cuda else 0
+    )
+    with torch.random.fork_rng(devices=[index] if cuda else []):
+        torch.random.default_generator.manual_seed(seed)
+        if cuda:
+            with torch.cuda.device(index):
+                torch.cuda.manual_seed(seed)
+        yield
+
+
+def _to_cpu(obj: Any) -> tuple[Any, bool]:
+    """``obj`` on the CPU and whether it could be moved (tensors, dataclasses, ``.cpu()``)."""
+    if isinstance(obj, Tensor):
+        return obj.detach().cpu(), True
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        changes = {
+            f.name: getattr(obj, f.name).detach().cpu()
+            for f in dataclasses.fields(obj)
+            if f.init and isinstance(getattr(obj, f.name), Tensor)
+        }
+        return dataclasses.replace(obj, **changes), True
+    mover = getattr(obj, "cpu", None)
+    if callable(mover):
+        return mover(), True
+    return obj, False
+
+
+def _concat(items: list[Any]) -> Any:
+    """Concatenate sample batches; TypeError when the type does not allow it."""
+    first = items[0]
+    if len(items) == 1:
+        return first
+    if isinstance(first, Tensor):
+        return torch.cat(items)
+    cat = getattr(type(first), "cat", None)
+    if callable(cat):
+        return cat(items)
+    if dataclasses.is_dataclass(first) and not isinstance(first, type):
+        changes: dict[str, Any] = {}
+        for f in dataclasses.fields(first):
+            if not f.init:
+                continue
+            values = [getattr(i, f.name) for i in items]
+            if all(isinstance(v, Tensor) for v in values):
+                changes[f.name] = torch.cat(values)
+            elif all(v is values[0] for v in values):
+                continue
+            elif f.default is not dataclasses.MISSING:
+                changes[f.name] = f.default  # e.g. a per-draw cache that no longer applies
+            elif f.default_factory is not dataclasses.MISSING:
+                changes[f.name] = f.default_factory()
+            else:
+                raise TypeError(f"field {f.name!r} differs between batches")
+        return dataclasses.replace(first, **changes)
+    raise TypeError(f"cannot concatenate {type(first).__name__}")
+
+
+def _model_state(model: Any) -> tuple[str, dict[str, Tensor]]:
+    if callable(getattr(model, "state_dict", None)) and callable(
+        getattr(model, "load_state_dict", None)
+    ):
+        state = model.state_dict()
+        return "state_dict", {
+            k: (v.detach().cpu().clone() if isinstance(v, Tensor) else v) for k, v in state.items()
+        }
+    params = list(model.tunable_parameters())
+    return "tunable_parameters", {str(i): p.detach().cpu().clone() for i, p in enumerate(params)}
+
+
+def _restore_model(model: Any, kind: str, tensors: dict[str, Tensor]) -> None:
+    if kind == "state_dict":
+        if not callable(getattr(model, "load_state_dict", None)):
+            raise InputError(
+                f"model ({type(model).__name__}) has no load_state_dict, but the run was saved "
+                "from a state_dict"
+            )
+        try:
+            model.load_state_dict(tensors)
+        except (RuntimeError, KeyError, ValueError) as e:
+            raise InputError(f"model does not match the saved state: {e}") from e
+        return
+    if kind != "tunable_parameters":
+        raise InputError(f"unknown model_state {kind!r} in the saved result")
+    _check_duck(model, "model", ("tunable_parameters",))
+    params = list(model.tunable_parameters())
+    if len(params) != len(tensors):
+        raise InputError(
+            f"model has {len(params)} tunable parameters, the saved run has {len(tensors)}"
+        )
+    for i, p in enumerate(params):
+        saved = tensors[str(i)]
+        if p.shape != saved.shape:
+            raise InputError(
+                f"model tunable parameter {i} has shape {tuple(p.shape)}, saved "
+                f"{tuple(saved.shape)}"
+            )
+        with torch.no_grad():
+            p.copy_(saved)
