@@ -1,46 +1,13 @@
-//! The pyo3 layer: argument conversion, GIL release and error mapping, nothing else.
-//!
-//! Arrays arrive as float32 or float64 C-contiguous numpy arrays (the Python wrappers in
-//! `mace.scoring` convert anything else once); they are borrowed read-only, zero-copy, and
-//! the kernels run with the GIL released. A panic in a kernel is caught and raised as a
-//! `RuntimeError`, never a crash.
+//! Bindings of the point-cloud scorers (`chamfer_k`, `knn`).
 
+use super::{detached, input_error, InputError};
 use crate::chamfer::{self, ChamferOptions};
-use crate::error::InputError as CoreInputError;
 use crate::knn::{self as core_knn, CloudShape};
 use crate::real::Real;
 use numpy::ndarray::Array3;
 use numpy::{Element, IntoPyArray, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::create_exception;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
-use std::panic::{catch_unwind, AssertUnwindSafe};
-
-create_exception!(
-    _core,
-    InputError,
-    PyValueError,
-    "Bad input to a mace function; the message names the argument and what was expected."
-);
-
-fn input_error(e: CoreInputError) -> PyErr {
-    InputError::new_err(e.to_string())
-}
-
-/// Runs `f` with the GIL released; a panic becomes a RuntimeError.
-fn detached<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -> PyResult<T> {
-    py.detach(|| catch_unwind(AssertUnwindSafe(f)))
-        .map_err(|p| {
-            let msg = p
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_default();
-            PyRuntimeError::new_err(format!(
-                "internal error in mace's Rust core (please report it): {msg}"
-            ))
-        })
-}
 
 /// A borrowed float array of either dtype.
 enum Floats<'py> {
@@ -211,10 +178,7 @@ fn num_threads() -> usize {
     rayon::current_num_threads()
 }
 
-#[pymodule]
-fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add("InputError", m.py().get_type::<InputError>())?;
+pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(chamfer_k, m)?)?;
     m.add_function(wrap_pyfunction!(knn, m)?)?;
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;

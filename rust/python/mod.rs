@@ -1,0 +1,48 @@
+//! The pyo3 layer: argument conversion, GIL release and error mapping, nothing else.
+//!
+//! Arrays arrive as C-contiguous numpy arrays (the Python wrappers convert anything else
+//! once); they are borrowed read-only, zero-copy, and the kernels run with the GIL released.
+//! A panic in a kernel is caught and raised as a `RuntimeError`, never a crash. Each domain
+//! has its own submodule with a `register` function.
+
+use crate::error::InputError as CoreInputError;
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+mod scoring;
+
+create_exception!(
+    mace,
+    InputError,
+    PyValueError,
+    "Bad input to a mace function; the message names the argument and what was expected."
+);
+
+pub(crate) fn input_error(e: CoreInputError) -> PyErr {
+    InputError::new_err(e.to_string())
+}
+
+/// Runs `f` with the GIL released; a panic becomes a RuntimeError.
+pub(crate) fn detached<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -> PyResult<T> {
+    py.detach(|| catch_unwind(AssertUnwindSafe(f)))
+        .map_err(|p| {
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            PyRuntimeError::new_err(format!(
+                "internal error in mace's Rust core (please report it): {msg}"
+            ))
+        })
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("InputError", m.py().get_type::<InputError>())?;
+    scoring::register(m)?;
+    Ok(())
+}
