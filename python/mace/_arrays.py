@@ -91,13 +91,9 @@ def clouds(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.ndarray,
     Returns the array, its origin and whether the input was a single cloud.
     """
     arr, origin = float_array(x, arg, dtype)
-    if arr.ndim == 2:
-        single = True
-        arr = arr[None]
-    elif arr.ndim == 3:
-        single = False
-    else:
+    if arr.ndim not in (2, 3):
         raise InputError(f"{arg}: expected shape (B, N, 3) or (N, 3), got {tuple(arr.shape)}")
     if arr.shape[-1] != 3:
         raise InputError(f"{arg}: last dimension must be 3 (xyz), got shape {tuple(arr.shape)}")
-    return arr, origin, single
+    single = arr.ndim == 2
+    return (arr[None] if single else arr), origin, single
