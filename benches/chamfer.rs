@@ -6,25 +6,14 @@
 
 use _core::chamfer::{chamfer_k, ChamferOptions};
 use _core::knn::{knn, CloudShape};
+use _core::testing::cloud_f32;
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 
-fn cloud(seed: u64, n: usize) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    (0..n * 3)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        })
-        .collect()
-}
-
 fn bench(c: &mut Criterion) {
-    let samples = cloud(1, 256 * 2048);
-    let target = cloud(2, 1024);
-    let partial = cloud(3, 700);
+    let samples = cloud_f32(1, 256 * 2048, 1.0);
+    let target = cloud_f32(2, 1024, 1.0);
+    let partial = cloud_f32(3, 700, 1.0);
     let shape = CloudShape::new(256, 2048);
     let mut g = c.benchmark_group("chamfer_k");
     g.sample_size(10);
@@ -41,8 +30,8 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.finish();
-    let recon = cloud(4, 64 * 2048);
-    let input = cloud(5, 64 * 2048);
+    let recon = cloud_f32(4, 64 * 2048, 1.0);
+    let input = cloud_f32(5, 64 * 2048, 1.0);
     let mut g = c.benchmark_group("knn");
     g.sample_size(10);
     g.bench_function("64x2048_vs_64x2048_k1", |b| {

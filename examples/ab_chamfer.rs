@@ -4,19 +4,8 @@
 
 use _core::chamfer::{chamfer_k, ChamferOptions};
 use _core::knn::CloudShape;
+use _core::testing::cloud_f32;
 use std::time::Instant;
-
-fn cloud(seed: u64, n: usize) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    (0..n * 3)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        })
-        .collect()
-}
 
 /// Points on the unit sphere (a surface, like real scans) instead of filling a cube.
 fn surface(mut c: Vec<f32>) -> Vec<f32> {
@@ -31,7 +20,7 @@ fn main() {
     let one_sided = std::env::args().any(|a| a == "one_sided");
     let on_surface = std::env::args().any(|a| a == "surface");
     let (b, n, m) = (256, 2048, if one_sided { 700 } else { 1024 });
-    let (mut s, mut t) = (cloud(1, b * n), cloud(2, m));
+    let (mut s, mut t) = (cloud_f32(1, b * n, 1.0), cloud_f32(2, m, 1.0));
     if on_surface {
         (s, t) = (surface(s), surface(t));
     }

@@ -111,18 +111,7 @@ pub fn chamfer_k<T: Real>(
 mod tests {
     use super::*;
     use crate::layout::LANES;
-
-    fn cloud(seed: u64, n: usize, scale: f64) -> Vec<f64> {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..n * 3)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * scale
-            })
-            .collect()
-    }
+    use crate::testing::cloud;
 
     /// Straight from the formula: all pair distances, sorted.
     fn reference(p: &[f64], q: &[f64], k: usize, one_sided: bool) -> f64 {

@@ -713,19 +713,7 @@ pub fn knn<T: Real>(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Deterministic pseudo-random clouds (xorshift), no extra dependency.
-    pub(crate) fn cloud(seed: u64, n: usize, scale: f64) -> Vec<f64> {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..n * 3)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * scale
-            })
-            .collect()
-    }
+    use crate::testing::cloud;
 
     fn brute_knn(q: &[f64], r: &[f64], k: usize) -> Vec<Vec<usize>> {
         q.chunks(3)

@@ -12,6 +12,8 @@ pub mod error;
 pub mod knn;
 pub mod layout;
 pub mod real;
+#[doc(hidden)]
+pub mod testing;
 
 #[cfg(feature = "python")]
 mod python;
