@@ -696,3 +696,20 @@ def test_tuning_runs_on_cuda() -> None:
         progress=False,
     )
     assert torch.allclose(gpu.model.mean.cpu(), cpu.model.mean, atol=0.1)
+
+
+def test_update_threads_is_restored_and_validated():
+    before = torch.get_num_threads()
+    model = mace.models.Gaussian(2)
+
+    class Task:
+        def score(self, x):
+            assert torch.get_num_threads() == before  # draws keep the caller's setting
+            return torch.exp(-x.square().sum(dim=1))
+
+    mace.tune(model, Task(), steps=8, samples=32, resample_every=4, quantile=0.25, lr=0.01,
+              progress=False, update_threads=1)  # fmt: skip
+    assert torch.get_num_threads() == before
+    with pytest.raises(mace.InputError, match="update_threads"):
+        mace.tune(model, Task(), steps=8, samples=32, resample_every=4, quantile=0.25, lr=0.01,
+                  progress=False, update_threads=0)  # fmt: skip

@@ -391,6 +391,7 @@ def tune(
     progress: bool = True,
     callback: Callback | None = None,
     nan_policy: NanPolicy = "raise",
+    update_threads: int | None = 1,
 ) -> TuneResult:
     """Fine-tune ``model`` so that its samples score high on ``task``.
 
@@ -436,6 +437,11 @@ def tune(
         nan_policy: ``"raise"``: a NaN / inf / out-of-[0, 1] score raises
             :class:`~mace.errors.SimulationError`; ``"zero"``: such scores count as 0 and
             are counted in ``history.n_bad``.
+        update_threads: torch intra-op threads for the gradient steps (the draws keep the
+            caller's setting). The default 1: an update touches a few elites, and on a
+            2-core CPU splitting such tiny ops over threads costs more than it gives (the
+            completion schedule ran 5.6× slower with 2 threads on a busy machine). ``None``
+            leaves torch's setting alone.
 
     Returns:
         a :class:`TuneResult`. Ctrl-C returns the partial result with ``interrupted=True``.
@@ -469,6 +475,8 @@ def tune(
     seed = int(seed)
     if callback is not None and not callable(callback):
         raise InputError(f"callback must be callable or None, got {type(callback).__name__}")
+    if update_threads is not None:
+        update_threads = _check_int("update_threads", update_threads)
     if not isinstance(nan_policy, str) or nan_policy not in _NAN_POLICIES:
         raise InputError(f"nan_policy must be one of {_NAN_POLICIES}, got {nan_policy!r}")
 
@@ -510,6 +518,7 @@ def tune(
         progress=bool(progress),
         callback=callback,
         nan_policy=nan_policy,
+        update_threads=update_threads,
     )
     loop.run()
     return TuneResult(
@@ -546,8 +555,10 @@ class _Loop:
         progress: bool,
         callback: Callback | None,
         nan_policy: str,
+        update_threads: int | None,
     ) -> None:
         self.model = model
+        self.update_threads = update_threads
         self.task = task
         self.reference = reference
         self.params = params
@@ -592,21 +603,22 @@ class _Loop:
             dynamic_ncols=True,
         )
         t0 = perf()
+        draw_threads = torch.get_num_threads()
         try:
-            with _seeded(self.seed, self.device):
+            with _seeded(self.seed, self.device), _torch_threads(self.update_threads):
                 for t in range(self.steps):
                     j = t % self.period
                     # --- draw and score (every `period` steps) ---------------------------
                     if j == 0:
                         ta = perf()
-                        with torch.no_grad():
+                        with torch.no_grad(), _torch_threads(draw_threads):
                             x = self.model.sample(self.samples)
                         tb = perf()
                         if isinstance(x, Tensor):
                             x = x.detach()
                             index_device = x.device
                         _check_length(x, self.samples, t)
-                        with torch.no_grad():
+                        with torch.no_grad(), _torch_threads(draw_threads):
                             raw = self.task.score(x)
                         tc = perf()
                         self.t_sample += tb - ta
@@ -955,6 +967,20 @@ def _seeded(seed: int, device: torch.device) -> Iterator[None]:
             with torch.cuda.device(index):
                 torch.cuda.manual_seed(seed)
         yield
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None) -> Iterator[None]:
+    """Run the block with ``n`` torch intra-op threads (``None``: unchanged)."""
+    before = torch.get_num_threads()
+    if n is None or n == before:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def _to_cpu(obj: Any) -> tuple[Any, bool]:
