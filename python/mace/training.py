@@ -1,0 +1,410 @@
+"""Training of the point-cloud VAE priors (``mace train boxes``), with checkpoint / resume.
+
+The completion-domain prior follows the seed (appendix, point-cloud completion): 10K procedural
+boxes of 2048 points, latent 128, σ_z = 1, β_rec = 1, β_KL = 0.1, Adam 2e-4, batch 64, random
+rotations about z in [−π, π].
+
+CPU budget (2 cores, torch 2 threads). The seed trains for 2000 iterations on a GPU. Here the
+encoder dominates a batch-64 step: its forward+backward costs ≈ 2.1 s with all 2048 points,
+≈ 0.37 s with 512 and ≈ 0.17 s with 256 (idle machine); the Chamfer loss (Rust ``knn`` both ways,
+64 × 2048 vs 2048) adds ≈ 0.1 s, decoder and Adam ≈ 0.05 s. The lever is to encode a random
+subset of each cloud's points (``encoder_points``, fresh every step; PointNet's max-pool
+tolerates it) while the decoder still reconstructs — and the Chamfer loss still compares
+against — all 2048 points. 300-step runs with 512 and 256 encoder points gave the same training
+loss (14.64 vs 14.66) and held-out Chamfer (26.5 vs 24.6), so the shipped prior uses
+``encoder_points=256``: ≈ 0.25 s per step on an idle machine, 2 × the seed's iterations,
+``iterations=4000`` (:data:`BOXES_ITERATIONS`). The shipped run took 56 min of step time
+(0.84 s/it on average: the 2-core machine was shared, the run at nice 19) and reached a final
+training loss of 7.94 and a held-out reconstruction Chamfer of 6.74 (k = 1, mean over 256 boxes).
+Its log and summary are in ``scripts/boxes_training.log`` and ``scripts/boxes_summary.json``.
+
+Reproduce the shipped weights with ``mace train boxes --out runs/boxes`` (defaults = the shipped
+settings; ``--resume`` continues an interrupted run on the same random stream, so the result
+matches an uninterrupted run).
+
+Known limitation of the shipped prior: after 4000 steps it has learnt the box sizes but not yet
+their orientation about z (samples are rotation-averaged); see ``scripts/boxes_training.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from mace.data import boxes
+from mace.errors import InputError
+from mace.models.vae import PointCloudVAE, chamfer_distance
+
+#: Iterations of the shipped "boxes" prior (fits in about an hour on 2 CPU cores).
+BOXES_ITERATIONS = 4000
+
+#: Config fields that must match for ``resume`` to continue a run.
+_RESUME_FIELDS = (
+    "dataset",
+    "n_train",
+    "points",
+    "encoder_points",
+    "latent_dim",
+    "sigma_z",
+    "beta_rec",
+    "beta_kl",
+    "lr",
+    "batch_size",
+    "rotation",
+    "seed",
+    "model",
+)
+
+
+@dataclass
+class TrainConfig:
+    """Settings of :func:`train_vae` (defaults: the seed's completion-domain prior).
+
+    Attributes:
+        dataset: name of the data generator (only ``"boxes"``).
+        n_train: training clouds (seed: 10K).
+        n_heldout: held-out clouds for the final reconstruction Chamfer.
+        points: points per cloud (seed: 2048).
+        encoder_points: points of each cloud fed to the encoder per step (random subset, fresh
+            every step); None or >= points: all of them.
+        latent_dim, sigma_z, beta_rec, beta_kl: VAE size, prior σ and loss weights.
+        lr, batch_size, iterations: Adam learning rate, batch size, number of steps.
+        rotation: training clouds are rotated about z by an angle ~ U[−rotation, rotation].
+        seed: seeds the data, the initialisation and every random choice of the run.
+        threads: torch intra-op threads (None: leave torch's setting).
+        checkpoint_every_s: seconds between checkpoints (plus one at the end).
+        log_every: iterations between plain-text log lines (0: none).
+        model: extra :class:`PointCloudVAE` keyword arguments (e.g. smaller layers in tests).
+    """
+
+    dataset: str = "boxes"
+    n_train: int = 10_000
+    n_heldout: int = 256
+    points: int = 2048
+    encoder_points: int | None = 256
+    latent_dim: int = 128
+    sigma_z: float = 1.0
+    beta_rec: float = 1.0
+    beta_kl: float = 0.1
+    lr: float = 2e-4
+    batch_size: int = 64
+    iterations: int = BOXES_ITERATIONS
+    rotation: float = math.pi
+    seed: int = 0
+    threads: int | None = 2
+    checkpoint_every_s: float = 300.0
+    log_every: int = 100
+    model: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` on a setting that cannot work."""
+        if self.dataset != "boxes":
+            raise InputError(f"dataset must be 'boxes', got {self.dataset!r}")
+        for name in ("n_train", "points", "latent_dim", "batch_size"):
+            if getattr(self, name) < 1:
+                raise InputError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("n_heldout", "iterations", "log_every"):
+            if getattr(self, name) < 0:
+                raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.encoder_points is not None and self.encoder_points < 1:
+            raise InputError(f"encoder_points must be >= 1 or None, got {self.encoder_points}")
+        if not (self.lr > 0 and self.sigma_z > 0):
+            raise InputError("lr and sigma_z must be positive")
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train_vae` returns.
+
+    Attributes:
+        model: the trained VAE (eval mode, float32).
+        history: one dict per step: iteration, loss, rec, kl, time (s since the start).
+        heldout_chamfer: mean symmetric Chamfer (k = 1, squared distances summed over the
+            points) between the held-out clouds and their reconstructions from μ; None when
+            ``n_heldout`` is 0.
+        train_time_s: wall time spent in training steps (over resumes).
+        out_dir: where checkpoints and the export were written (None: nowhere).
+    """
+
+    model: PointCloudVAE
+    history: list[dict[str, float]]
+    heldout_chamfer: float | None
+    train_time_s: float
+    out_dir: Path | None
+
+    @property
+    def final_loss(self) -> float:
+        """Mean training loss over the last (up to) 50 steps."""
+        tail = self.history[-50:]
+        return float(np.mean([h["loss"] for h in tail])) if tail else float("nan")
+
+
+def rotate_z(x: Tensor, angle: Tensor) -> Tensor:
+    """Rotate clouds x (B, N, 3) about z by ``angle`` (B,) radians."""
+    c, s = torch.cos(angle)[:, None], torch.sin(angle)[:, None]
+    px, py, pz = x.unbind(-1)
+    return torch.stack([c * px - s * py, s * px + c * py, pz], dim=-1)
+
+
+def random_point_subset(x: Tensor, m: int, generator: torch.Generator | None = None) -> Tensor:
+    """A random subset of m points of each cloud (B, N, 3) → (B, m, 3), without replacement."""
+    if m >= x.shape[1]:
+        return x
+    keys = torch.rand(x.shape[0], x.shape[1], generator=generator)
+    idx = keys.argsort(dim=1)[:, :m]
+    return torch.gather(x, 1, idx[:, :, None].expand(-1, -1, 3))
+
+
+@torch.no_grad()
+def heldout_chamfer(model: PointCloudVAE, clouds: Tensor, chunk: int = 64) -> float:
+    """Mean Chamfer (k = 1) between clouds (B, N, 3) and their reconstructions from μ."""
+    was_training = model.training
+    model.eval()
+    parts = [
+        chamfer_distance(model.reconstruct(clouds[i : i + chunk]), clouds[i : i + chunk])
+        for i in range(0, len(clouds), chunk)
+    ]
+    model.train(was_training)
+    return float(torch.cat(parts).mean())
+
+
+def _make_data(config: TrainConfig) -> tuple[Tensor, Tensor]:
+    train = torch.from_numpy(boxes(config.n_train, config.points, seed=config.seed))
+    held = torch.from_numpy(boxes(config.n_heldout, config.points, seed=config.seed + 1_000_003))
+    return train, held
+
+
+def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
+
+
+def train_vae(
+    config: TrainConfig | None = None,
+    out_dir: str | Path | None = None,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    data: Tensor | None = None,
+    heldout: Tensor | None = None,
+    export_name: str | None = "boxes.pt",
+    log: Callable[[str], None] | None = None,
+) -> TrainResult:
+    """Train a :class:`PointCloudVAE` on procedural boxes (or on ``data``).
+
+    Each step draws ``batch_size`` training clouds (with replacement), rotates each about z
+    by a random angle in [−rotation, rotation], encodes a random ``encoder_points`` subset of
+    its points, and minimises β_rec · Chamfer(reconstruction, full rotated cloud) +
+    β_KL · KL(q(z|x) ‖ N(0, σ_z²)) with Adam.
+
+    Args:
+        config: the settings (default :class:`TrainConfig()` — the shipped prior's).
+        out_dir: folder for ``checkpoint.pt`` (every ``checkpoint_every_s`` and at the end),
+            ``history.json`` and the float16 export ``export_name``; None: write nothing.
+        resume: continue from ``out_dir/checkpoint.pt`` when it exists (same settings needed;
+            ``iterations`` may be raised to train longer).
+        progress: show a tqdm progress bar.
+        data: training clouds (n, N, 3) instead of generating ``n_train`` boxes.
+        heldout: held-out clouds instead of generating ``n_heldout`` boxes.
+        export_name: file name of the float16 export in ``out_dir`` (None: no export).
+        log: where plain-text progress lines go (default: ``tqdm.write``).
+
+    Returns:
+        A :class:`TrainResult`.
+    """
+    config = dataclasses.replace(config) if config is not None else TrainConfig()
+    config.validate()
+    say = log if log is not None else tqdm.write
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out / "checkpoint.pt" if out is not None else None
+
+    if data is None or (heldout is None and config.n_heldout > 0):
+        gen_train, gen_held = _make_data(
+            dataclasses.replace(config, n_train=1 if data is not None else config.n_train)
+        )
+        data = gen_train if data is None else data
+        heldout = gen_held if heldout is None else heldout
+    data = torch.as_tensor(data, dtype=torch.float32)
+    if data.ndim != 3 or data.shape[-1] != 3 or len(data) == 0:
+        raise InputError(f"data must have shape (n>0, N, 3), got {tuple(data.shape)}")
+
+    torch.manual_seed(config.seed)
+    model = PointCloudVAE(
+        latent_dim=config.latent_dim,
+        num_points=data.shape[1],
+        sigma_z=config.sigma_z,
+        **config.model,
+    )
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    gen = torch.Generator().manual_seed(config.seed)
+    history: list[dict[str, float]] = []
+    start, elapsed = 0, 0.0
+
+    if resume and ckpt_path is not None and ckpt_path.exists():
+        state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        saved = state["config"]
+        diff = [k for k in _RESUME_FIELDS if saved.get(k) != dataclasses.asdict(config)[k]]
+        if diff:
+            raise InputError(f"cannot resume {ckpt_path}: settings differ in {diff}")
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        gen.set_state(state["generator"])
+        history = list(state["history"])
+        start, elapsed = int(state["iteration"]), float(state["elapsed_s"])
+        say(f"resumed from {ckpt_path} at iteration {start}")
+
+    def checkpoint(iteration: int) -> None:
+        if ckpt_path is None:
+            return
+        _save_checkpoint(
+            ckpt_path,
+            {
+                "iteration": iteration,
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "generator": gen.get_state(),
+                "history": history,
+                "elapsed_s": elapsed,
+                "config": dataclasses.asdict(config),
+            },
+        )
+
+    model.train()
+    n = len(data)
+    enc_points = config.encoder_points or data.shape[1]
+    last_ckpt = time.monotonic()
+    bar = tqdm(
+        total=config.iterations,
+        initial=start,
+        disable=not progress,
+        desc="train vae",
+        mininterval=5.0,
+        dynamic_ncols=True,
+    )
+    it = start
+    # SIGTERM (e.g. `kill PID` on a background run, where SIGINT is ignored) stops the run
+    # after the current step with a checkpoint, like Ctrl-C.
+    terminate = threading.Event()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, lambda *_: terminate.set())
+    try:
+        for it in range(start, config.iterations):
+            if terminate.is_set():
+                raise KeyboardInterrupt
+            t0 = time.perf_counter()
+            idx = torch.randint(n, (config.batch_size,), generator=gen)
+            angle = (torch.rand(config.batch_size, generator=gen) * 2 - 1) * config.rotation
+            x = rotate_z(data[idx], angle)
+            x_in = random_point_subset(x, enc_points, gen)
+            terms = model.loss(
+                x_in, x, beta_rec=config.beta_rec, beta_kl=config.beta_kl, generator=gen
+            )
+            opt.zero_grad(set_to_none=True)
+            terms.loss.backward()
+            opt.step()
+            elapsed += time.perf_counter() - t0
+            rec = {
+                "iteration": it + 1,
+                "loss": terms.loss.detach().item(),
+                "rec": terms.rec.detach().item(),
+                "kl": terms.kl.detach().item(),
+                "time": elapsed,
+            }
+            if not math.isfinite(rec["loss"]):
+                raise FloatingPointError(f"non-finite loss at iteration {it + 1}: {rec}")
+            history.append(rec)
+            bar.set_postfix(
+                loss=f"{rec['loss']:.3f}",
+                rec=f"{rec['rec']:.3f}",
+                kl=f"{rec['kl']:.1f}",
+                refresh=False,
+            )
+            bar.update(1)
+            if config.log_every and (it + 1) % config.log_every == 0:
+                tail = history[-config.log_every :]
+                mean_loss = np.mean([h["loss"] for h in tail])
+                say(
+                    f"it {it + 1}/{config.iterations}  loss {mean_loss:.4f}"
+                    f"  rec {np.mean([h['rec'] for h in tail]):.4f}"
+                    f"  kl {np.mean([h['kl'] for h in tail]):.2f}"
+                    f"  {elapsed / max(len(history), 1):.3f} s/it  {elapsed / 60:.1f} min"
+                )
+            if time.monotonic() - last_ckpt >= config.checkpoint_every_s:
+                checkpoint(it + 1)
+                last_ckpt = time.monotonic()
+        it = config.iterations
+    except KeyboardInterrupt:
+        say(f"interrupted at iteration {len(history)}; writing a checkpoint")
+        it = len(history)
+        checkpoint(it)
+        bar.close()
+        raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    bar.close()
+    checkpoint(it)
+
+    model.eval()
+    held = None
+    if heldout is not None and len(heldout) > 0:
+        held = heldout_chamfer(model, torch.as_tensor(heldout, dtype=torch.float32))
+        say(f"held-out reconstruction Chamfer (k=1, mean over {len(heldout)}): {held:.4f}")
+    result = TrainResult(
+        model=model, history=history, heldout_chamfer=held, train_time_s=elapsed, out_dir=out
+    )
+    if out is not None:
+        (out / "history.json").write_text(json.dumps(history))
+        summary = {
+            "iterations": len(history),
+            "final_loss": result.final_loss,
+            "heldout_chamfer": held,
+            "train_time_s": elapsed,
+            "s_per_iteration": elapsed / max(len(history), 1),
+            "config": dataclasses.asdict(config),
+        }
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        if export_name is not None:
+            path = model.export(
+                out / export_name,
+                metadata={
+                    "dataset": config.dataset,
+                    "train": dataclasses.asdict(config),
+                    "iterations_done": len(history),
+                    "final_loss": result.final_loss,
+                    "heldout_chamfer": held,
+                    "train_time_s": elapsed,
+                },
+            )
+            say(f"exported float16 weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return result
+
+
+__all__ = [
+    "BOXES_ITERATIONS",
+    "TrainConfig",
+    "TrainResult",
+    "heldout_chamfer",
+    "random_point_subset",
+    "rotate_z",
+    "train_vae",
+]
