@@ -6,7 +6,7 @@ See the README for a tour; the main entry points are :func:`mace.tune` and the m
 
 from __future__ import annotations
 
-from mace import models, scoring
+from mace import data, models, priors, scoring, tasks
 from mace._core import __version__
 from mace.errors import InputError, SimulationError
 from mace.tuning import Model, Task, TuneResult, tune
@@ -18,7 +18,10 @@ __all__ = [
     "Task",
     "TuneResult",
     "__version__",
+    "data",
     "models",
+    "priors",
     "scoring",
+    "tasks",
     "tune",
 ]

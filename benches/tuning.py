@@ -1,0 +1,91 @@
+"""Whole tuning runs on the shipped priors, timed, next to the paper's GPU times.
+
+Run: ``python benches/tuning.py [--domains completion] [--steps N]``. Each run uses the
+seed's schedule; the table splits the wall time into sampling/decoding, scoring and the
+gradient updates (``TuneResult.timings``). For the completion domain the same run is also
+timed with the score computed by a torch brute force (``cdist`` + ``topk``) instead of the
+Rust ``chamfer_k`` — the alternative a user would write — for a fixed fraction of the steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+import mace
+from mace import data, priors, tasks
+
+PAPER_GPU_SECONDS = {"completion": 40.0}
+
+
+class TorchCompletionTask(tasks.CompletionTask):
+    """The completion score with CD_k computed by a torch brute force (the alternative)."""
+
+    def chamfer(self, x):  # type: ignore[override]
+        pts, mask = self.simulate(x)
+        t = self.partial
+        out = torch.empty(pts.shape[0])
+        for i in range(pts.shape[0]):  # masks differ per sample: one cloud at a time
+            p = pts[i][mask[i]]
+            if p.shape[0] < self.k:
+                out[i] = float("inf")
+                continue
+            d = torch.cdist(p, t).square()
+            total = d.topk(self.k, dim=0, largest=False).values.sum()
+            if not self.one_sided:
+                total = total + d.topk(self.k, dim=1, largest=False).values.sum()
+            out[i] = total / self.k
+        return out
+
+
+def completion(steps: int, task_cls: type = tasks.CompletionTask) -> dict[str, float]:
+    gt = data.boxes(1, seed=2_000_000)[0]
+    partial, plane = data.random_cut(gt, seed=0)
+    task = task_cls(partial, plane, k=5, tau=0.1)
+    prior = priors.load("boxes")
+    t0 = time.perf_counter()
+    res = mace.tune(
+        prior, task, steps=steps, samples=256, resample_every=128, batch=128,
+        quantile=1 / 32, lr=1e-3, seed=0, progress=False,
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    tm = res.timings
+    return {
+        "wall": wall,
+        "sample": tm["sample"],
+        "score": tm["score"],
+        "update": tm["log_prob"] + tm["optimizer"],
+        "final mean score": float(res.history.mean[-1]),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=4000, help="completion steps (seed: 4000)")
+    ap.add_argument("--torch-steps", type=int, default=512, help="steps for the torch variant")
+    args = ap.parse_args()
+    print(f"mace {mace.__version__}, torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print("| run | steps | wall s | sample s | score s | update s | paper GPU s |")
+    print("|---|---|---|---|---|---|---|")
+    r = completion(args.steps)
+    paper = PAPER_GPU_SECONDS["completion"] * args.steps / 4000
+    print(
+        f"| completion (mace) | {args.steps} | {r['wall']:.2f} | {r['sample']:.2f} | "
+        f"{r['score']:.2f} | {r['update']:.2f} | {paper:.1f} |"
+    )
+    if args.torch_steps:
+        t = completion(args.torch_steps, TorchCompletionTask)
+        print(
+            f"| completion (torch scoring) | {args.torch_steps} | {t['wall']:.2f} | "
+            f"{t['sample']:.2f} | {t['score']:.2f} | {t['update']:.2f} | |"
+        )
+        per_r = r["score"] / max(1, -(-args.steps // 128))
+        per_t = t["score"] / max(1, -(-args.torch_steps // 128))
+        print(f"\nscore time per resample: mace {per_r * 1e3:.0f} ms, torch {per_t * 1e3:.0f} ms "
+              f"({per_t / per_r:.1f}×)")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
