@@ -8,6 +8,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod chamfer;
+pub mod contacts;
 pub mod error;
 pub mod knn;
 pub mod layout;

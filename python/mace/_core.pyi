@@ -3,7 +3,17 @@
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["InputError", "__version__", "chamfer_k", "knn", "num_threads", "simd_level"]
+__all__ = [
+    "InputError",
+    "_panic_for_tests",
+    "__version__",
+    "chamfer_k",
+    "finger_contacts",
+    "finger_contacts_mesh",
+    "knn",
+    "num_threads",
+    "simd_level",
+]
 
 __version__: str
 
@@ -24,3 +34,17 @@ def knn(
 ) -> npt.NDArray[np.int64]: ...
 def simd_level() -> str: ...
 def num_threads() -> int: ...
+def finger_contacts(
+    samples: npt.NDArray[np.floating],
+    directions: npt.NDArray[np.floating],
+    radius: float,
+) -> tuple[npt.NDArray[np.floating], npt.NDArray[np.floating], npt.NDArray[np.bool_]]: ...
+def finger_contacts_mesh(
+    vertices: npt.NDArray[np.floating],
+    faces: npt.NDArray[np.uint32],
+    directions: npt.NDArray[np.floating],
+    radius: float,
+    rays: int,
+) -> tuple[npt.NDArray[np.floating], npt.NDArray[np.floating], npt.NDArray[np.bool_]]: ...
+def _panic_for_tests() -> None:
+    """Test hook: panics inside the Rust core; must raise RuntimeError, never crash."""

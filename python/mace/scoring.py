@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 
 from mace import _core
-from mace._arrays import bool_array, clouds
+from mace._arrays import _is_tensor, bool_array, clouds, float_array
 from mace.errors import InputError
 
-__all__ = ["chamfer_k", "knn", "simd_level"]
+__all__ = ["chamfer_k", "finger_contacts", "finger_contacts_mesh", "knn", "simd_level"]
 
 
 def chamfer_k(
@@ -91,6 +91,122 @@ def knn(query: Any, reference: Any, k: int) -> Any:
     _check_int(k, "k")
     out = _core.knn(q, r, int(k))
     return origin.back(out[0] if single else out)
+
+
+def finger_contacts(samples: Any, directions: Any, radius: float) -> tuple[Any, Any, Any]:
+    r"""First contact of each finger with each cloud: the grasping simulator (appendix A).
+
+    Finger ``f`` starts far away on the ``−d_f`` side of the origin and moves along
+    ``+d_f`` (normalised here) through the origin. It is a cylinder of radius ``radius``
+    around the line :math:`\{t\,d_f\}` and stops at the first point it touches: among the
+    points ``p`` with :math:`\|p - (p\cdot d_f)\,d_f\| \le r` — *at most* the radius, the
+    boundary included (a point on the finger's surface is touched) — the one with the
+    smallest :math:`p\cdot d_f`. Its depth is that :math:`p\cdot d_f`: the signed position
+    of the contact along the axis (negative before the origin). Ties on the depth go to the
+    lowest point index. No point within the radius: a miss (``hit`` False, point and depth
+    NaN). The arithmetic runs in the dtype of ``samples``.
+
+    One multi-threaded Rust call for the whole batch, GIL released, zero-copy on float32
+    (or float64) C-contiguous numpy input.
+
+    Args:
+        samples: ``(B, N, 3)`` clouds, or one ``(N, 3)`` cloud (numpy or torch).
+        directions: ``(F, 3)`` finger directions, any nonzero length.
+        radius: finger radius ``> 0``.
+
+    Returns:
+        ``(points, depth, hit)``: ``(B, F, 3)`` contact points (copies of sample points),
+        ``(B, F)`` depths in the dtype of ``samples`` and ``(B, F)`` bool — without the batch
+        axis for a single cloud; numpy arrays, or torch tensors on the caller's device if
+        ``samples`` was one.
+
+    Raises:
+        InputError: wrong shapes or dtypes, empty clouds, NaN/inf, a zero-length or
+            non-finite direction, a radius that is not a finite number > 0.
+    """
+    s, origin, single = clouds(samples, "samples")
+    d = _directions(directions)
+    r = _radius(radius)
+    points, depth, hit = _core.finger_contacts(s, d, r)
+    if single:
+        points, depth, hit = points[0], depth[0], hit[0]
+    return origin.back(points), origin.back(depth), origin.back(hit)
+
+
+def finger_contacts_mesh(
+    vertices: Any, faces: Any, directions: Any, radius: float, rays: int = 61
+) -> tuple[Any, Any, Any]:
+    """First contact of each disc finger with a triangle mesh (a mesh ground truth).
+
+    The finger of :func:`finger_contacts` as a disc of radius ``radius`` perpendicular to
+    ``d_f``, swept along the same line: the contact is the first hit, against the mesh, of a
+    bundle of rays parallel to ``d_f`` across the disc — a centre ray and concentric rings,
+    the outermost on the rim, ``1 + 3K(K+1)`` rays in all (1, 7, 19, 37, 61, 91, 127, …;
+    the smallest such count ≥ ``rays``). Depth and misses as in :func:`finger_contacts`.
+    Ray casts go through parry's BVH over the triangles, in float32. The depths converge to
+    those of a dense surface sample of the mesh as ``rays`` grows (from above: both only see
+    a subset of the swept disc).
+
+    For a ``trimesh.Trimesh`` pass ``mesh.vertices, mesh.faces``
+    (:class:`mace.tasks.GraspTask` takes the mesh object itself).
+
+    Args:
+        vertices: ``(V, 3)`` float vertices.
+        faces: ``(T, 3)`` integer vertex indices.
+        directions: ``(F, 3)`` finger directions, any nonzero length.
+        radius: disc radius ``> 0``.
+        rays: minimum number of rays per finger (≥ 1; 1 is a line finger).
+
+    Returns:
+        ``(points (F, 3), depth (F,), hit (F,))`` numpy arrays (float32 if ``vertices`` is,
+        else float64), or torch tensors if ``vertices`` was one.
+
+    Raises:
+        InputError: wrong shapes or dtypes, NaN/inf vertices, faces indexing missing
+            vertices, a zero-length direction, a bad radius or ray count.
+    """
+    v, origin = float_array(vertices, "vertices")
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise InputError(f"vertices: expected shape (V, 3), got {tuple(v.shape)}")
+    f = _faces(faces, v.shape[0])
+    d = _directions(directions)
+    r = _radius(radius)
+    _check_int(rays, "rays")
+    if rays < 1:
+        raise InputError(f"rays: must be ≥ 1, got {rays}")
+    points, depth, hit = _core.finger_contacts_mesh(v, f, d, r, int(rays))
+    return origin.back(points), origin.back(depth), origin.back(hit)
+
+
+def _directions(directions: Any) -> np.ndarray:
+    d, _ = float_array(directions, "directions", dtype=np.dtype(np.float64))
+    if d.ndim != 2 or d.shape[1] != 3:
+        raise InputError(f"directions: expected shape (F, 3), got {tuple(d.shape)}")
+    return d
+
+
+def _radius(radius: Any) -> float:
+    if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)):
+        raise InputError(f"radius: expected a number, got {radius!r}")
+    r = float(radius)
+    if not (np.isfinite(r) and r > 0):
+        raise InputError(f"radius: must be a finite number > 0, got {radius!r}")
+    return r
+
+
+def _faces(faces: Any, n_vertices: int) -> np.ndarray:
+    if _is_tensor(faces):
+        faces = faces.detach().cpu().numpy()
+    f = np.asarray(faces)
+    if f.dtype.kind not in "iu":
+        raise InputError(f"faces: expected an integer array, got dtype {f.dtype}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise InputError(f"faces: expected shape (T, 3), got {tuple(f.shape)}")
+    if f.size and (f.min() < 0 or f.max() >= n_vertices):
+        raise InputError(
+            f"faces: vertex indices must lie in [0, {n_vertices}), got [{f.min()}, {f.max()}]"
+        )
+    return np.ascontiguousarray(f, dtype=np.uint32)
 
 
 def simd_level() -> str:

@@ -10,12 +10,12 @@ use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 
 /// A borrowed float array of either dtype.
-enum Floats<'py> {
+pub(super) enum Floats<'py> {
     F32(PyReadonlyArrayDyn<'py, f32>),
     F64(PyReadonlyArrayDyn<'py, f64>),
 }
 
-fn floats<'py>(arg: &'static str, obj: &Bound<'py, PyAny>) -> PyResult<Floats<'py>> {
+pub(super) fn floats<'py>(arg: &'static str, obj: &Bound<'py, PyAny>) -> PyResult<Floats<'py>> {
     if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, f32>>() {
         return Ok(Floats::F32(a));
     }
@@ -29,7 +29,7 @@ fn floats<'py>(arg: &'static str, obj: &Bound<'py, PyAny>) -> PyResult<Floats<'p
 }
 
 /// (batch, points) of a `(B, N, 3)` array (or `(N, 3)` when `allow_single`).
-fn cloud_shape(
+pub(super) fn cloud_shape(
     arg: &'static str,
     shape: &[usize],
     allow_single: bool,
@@ -48,7 +48,10 @@ fn cloud_shape(
     }
 }
 
-fn slice<'a, T: Element>(arg: &'static str, a: &'a PyReadonlyArrayDyn<'_, T>) -> PyResult<&'a [T]> {
+pub(super) fn slice<'a, T: Element>(
+    arg: &'static str,
+    a: &'a PyReadonlyArrayDyn<'_, T>,
+) -> PyResult<&'a [T]> {
     a.as_slice()
         .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
 }
