@@ -7,8 +7,11 @@
 // best and reads like the SIMD it becomes.
 #![allow(clippy::needless_range_loop)]
 
+pub mod arm;
 pub mod chamfer;
 pub mod error;
+pub mod geometry;
+pub mod kinematics;
 pub mod knn;
 pub mod layout;
 pub mod real;

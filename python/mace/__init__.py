@@ -6,7 +6,7 @@ See the README for a tour; the main entry points are :func:`mace.tune` and the m
 
 from __future__ import annotations
 
-from mace import models, scoring
+from mace import models, robots, scoring, tasks
 from mace._core import __version__
 from mace.errors import InputError, SimulationError
 from mace.tuning import Model, Task, TuneResult, tune
@@ -19,6 +19,8 @@ __all__ = [
     "TuneResult",
     "__version__",
     "models",
+    "robots",
     "scoring",
+    "tasks",
     "tune",
 ]

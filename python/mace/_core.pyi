@@ -1,9 +1,21 @@
 """Type stubs of the Rust extension ``mace._core`` (checked by ``mypy.stubtest``)."""
 
+from typing import final
+
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["InputError", "__version__", "chamfer_k", "knn", "num_threads", "simd_level"]
+__all__ = [
+    "ArmCollisionChecker",
+    "InputError",
+    "KinematicChain",
+    "__version__",
+    "chamfer_k",
+    "fit_capsule",
+    "knn",
+    "num_threads",
+    "simd_level",
+]
 
 __version__: str
 
@@ -24,3 +36,64 @@ def knn(
 ) -> npt.NDArray[np.int64]: ...
 def simd_level() -> str: ...
 def num_threads() -> int: ...
+
+@final
+class KinematicChain:
+    """A kinematic tree for batched forward kinematics (built by `mace.robots`)."""
+
+    def __new__(
+        cls,
+        parents: npt.NDArray[np.int64],
+        xyz: npt.NDArray[np.float64],
+        rpy: npt.NDArray[np.float64],
+        axes: npt.NDArray[np.float64],
+        kinds: npt.NDArray[np.int64],
+        dof_index: npt.NDArray[np.int64],
+        held: npt.NDArray[np.float64],
+        lower: npt.NDArray[np.float64],
+        upper: npt.NDArray[np.float64],
+    ) -> KinematicChain: ...
+    @property
+    def dof(self) -> int: ...
+    @property
+    def num_links(self) -> int: ...
+    @property
+    def lower(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def upper(self) -> npt.NDArray[np.float64]: ...
+    def fk(self, q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def link_positions(self, q: npt.NDArray[np.float64], link: int) -> npt.NDArray[np.float64]: ...
+
+@final
+class ArmCollisionChecker:
+    """Batched collision checker of an arm against boxes, a floor and itself."""
+
+    def __new__(
+        cls,
+        chain: KinematicChain,
+        capsule_links: npt.NDArray[np.int64],
+        capsule_a: npt.NDArray[np.float64],
+        capsule_b: npt.NDArray[np.float64],
+        capsule_radius: npt.NDArray[np.float64],
+        floor_links: npt.NDArray[np.bool_],
+        self_pairs: npt.NDArray[np.int64],
+        ee_link: int,
+        box_centers: npt.NDArray[np.float64],
+        box_half_sizes: npt.NDArray[np.float64],
+        box_quats_xyzw: npt.NDArray[np.float64],
+        floor_z: float | None,
+        self_collision: bool,
+        margin: float,
+    ) -> ArmCollisionChecker: ...
+    @property
+    def num_self_pairs(self) -> int: ...
+    def check(
+        self, q: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64], npt.NDArray[np.uint8]]: ...
+    def world_capsules(
+        self, q: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+
+def fit_capsule(
+    points: npt.NDArray[np.float64], pad: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]: ...

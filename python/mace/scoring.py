@@ -14,9 +14,10 @@ import numpy as np
 
 from mace import _core
 from mace._arrays import bool_array, clouds
+from mace.collision import ArmCheck, ArmChecker, Box
 from mace.errors import InputError
 
-__all__ = ["chamfer_k", "knn", "simd_level"]
+__all__ = ["ArmCheck", "ArmChecker", "Box", "chamfer_k", "knn", "simd_level"]
 
 
 def chamfer_k(

@@ -1,0 +1,519 @@
+"""Robot arms: kinematic trees read from URDF files, with batched forward kinematics in Rust.
+
+:class:`Panda` is the Franka Emika Panda of ``pybullet_data`` (``franka_panda/panda.urdf``),
+the arm of the paper's inverse-kinematics domain. Any serial or branching URDF with fixed,
+revolute, continuous and prismatic joints can be loaded with :class:`UrdfRobot`.
+
+How it is built: the URDF is parsed here, in Python (``xml.etree``), into flat arrays —
+parent index, joint origin ``xyz``/``rpy``, axis and type per link, in topological order
+(the order PyBullet numbers links in: URDF joint order) — and handed once to the Rust core
+(``mace._core.KinematicChain``). Forward kinematics runs there: float64 throughout, batched,
+multi-threaded, with the GIL released. Joints can be *held* at a constant value (the Panda's
+fingers are held open at 0.04 m); the remaining moving joints are the configuration.
+
+Collision geometry: every link with collision meshes gets one capsule, fitted (in Rust) as
+the smallest-volume capsule containing every mesh vertex, then grown by
+:data:`HULL_MARGIN` — PyBullet inflates convex-hull collision shapes by 1 mm, so this keeps
+the capsules conservative with respect to PyBullet's contacts too. Capsules contain the
+convex hull of the vertices (capsules are convex), which is the shape PyBullet collides.
+The fit takes well under a second and is cached per process.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mace import _core
+from mace._arrays import Origin, float_array
+from mace.errors import InputError
+
+__all__ = ["HULL_MARGIN", "Capsules", "Panda", "UrdfRobot", "load_mesh_vertices"]
+
+#: Padding added to every fitted capsule (m): PyBullet's 1 mm collision margin on convex
+#: hulls plus 0.1 mm of slack for rounding.
+HULL_MARGIN = 0.0011
+
+_FIXED, _REVOLUTE, _PRISMATIC = 0, 1, 2
+_KINDS = {"fixed": _FIXED, "revolute": _REVOLUTE, "continuous": _REVOLUTE, "prismatic": _PRISMATIC}
+
+
+@dataclass(frozen=True)
+class Capsules:
+    """Collision capsules in link frames: capsule ``i`` is the set of points within
+    ``radius[i]`` of the segment ``a[i]``–``b[i]`` (link ``link[i]``'s coordinates)."""
+
+    link: np.ndarray  # (C,) int64
+    a: np.ndarray  # (C, 3) float64
+    b: np.ndarray  # (C, 3) float64
+    radius: np.ndarray  # (C,) float64
+
+
+@dataclass(frozen=True)
+class _Joint:
+    name: str
+    kind: str
+    parent: str
+    child: str
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    lower: float
+    upper: float
+
+
+def _floats(text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
+    if text is None:
+        return default
+    return tuple(float(v) for v in text.split())
+
+
+def _origin(el: ET.Element | None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    if el is None:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    return _floats(el.get("xyz"), (0.0, 0.0, 0.0)), _floats(el.get("rpy"), (0.0, 0.0, 0.0))
+
+
+def _rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
+    """URDF convention: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def load_mesh_vertices(path: str | os.PathLike[str]) -> np.ndarray:
+    """Vertices ``(N, 3)`` float64 of a Wavefront ``.obj`` or an ``.stl`` (binary or ASCII)
+    mesh. Faces are not needed: collision shapes are taken as the convex hull of the
+    vertices, as PyBullet does."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        verts = []
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.startswith("v "):
+                    verts.append([float(v) for v in line.split()[1:4]])
+        out = np.array(verts, dtype=np.float64).reshape(-1, 3)
+    elif suffix == ".stl":
+        data = path.read_bytes()
+        n = struct.unpack_from("<I", data, 80)[0] if len(data) >= 84 else -1
+        if len(data) == 84 + 50 * n:  # binary: 80-byte header, count, 50 bytes per facet
+            rec = np.frombuffer(data, dtype=np.uint8, offset=84).reshape(n, 50)
+            tri = rec[:, 12:48].copy().view("<f4").reshape(n * 3, 3)
+            out = tri.astype(np.float64)
+        else:
+            verts = [
+                [float(v) for v in line.split()[1:4]]
+                for line in data.decode("utf-8", errors="replace").splitlines()
+                if line.strip().startswith("vertex")
+            ]
+            out = np.array(verts, dtype=np.float64).reshape(-1, 3)
+    else:
+        raise InputError(f"mesh: unsupported mesh format {suffix!r} ({path}); use .obj or .stl")
+    if out.shape[0] == 0:
+        raise InputError(f"mesh: no vertices in {path}")
+    return out
+
+
+def _primitive_vertices(geom: ET.Element) -> np.ndarray | None:
+    """Points whose convex hull holds a URDF primitive (box, sphere, cylinder)."""
+    box = geom.find("box")
+    if box is not None:
+        h = np.array(_floats(box.get("size"), (0.0, 0.0, 0.0))) / 2
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        return corners * h
+    sphere = geom.find("sphere")
+    if sphere is not None:
+        r = float(sphere.get("radius", "0"))
+        return np.zeros((1, 3)) if r == 0 else np.vstack([np.eye(3) * r, -np.eye(3) * r])
+    cyl = geom.find("cylinder")
+    if cyl is not None:
+        r, half = float(cyl.get("radius", "0")), float(cyl.get("length", "0")) / 2
+        n = 32
+        rr = r / math.cos(math.pi / n)  # circumscribed polygon: its hull holds the circle
+        th = np.arange(n) * 2 * math.pi / n
+        ring = np.stack([rr * np.cos(th), rr * np.sin(th)], axis=1)
+        return np.vstack([np.c_[ring, np.full(n, z)] for z in (-half, half)])
+    return None
+
+
+class UrdfRobot:
+    """A robot arm read from a URDF file.
+
+    Args:
+        urdf: path of the URDF file.
+        base_position: world position of the root link (no rotation).
+        held: joint name → value for moving joints held in place (not part of ``q``).
+        ee_link: name of the link whose origin is the end effector.
+        adjacent_exclusions: extra link-name pairs never tested for self-collision.
+
+    Attributes:
+        link_names: every link, in PyBullet's order (root first, then URDF joint order).
+        joint_names: the joints of the configuration vector ``q``, in order.
+        lower, upper: joint limits ``(dof,)`` float64 (radians or metres).
+    """
+
+    def __init__(
+        self,
+        urdf: str | os.PathLike[str],
+        base_position: Sequence[float] = (0.0, 0.0, 0.0),
+        held: dict[str, float] | None = None,
+        ee_link: str | None = None,
+        adjacent_exclusions: Sequence[tuple[str, str]] = (),
+    ) -> None:
+        self.urdf_path = Path(urdf)
+        base = np.asarray(base_position, dtype=np.float64)
+        if base.shape != (3,) or not np.all(np.isfinite(base)):
+            raise InputError(f"base_position: expected 3 finite numbers, got {base_position!r}")
+        self.base_position: tuple[float, float, float] = (
+            float(base[0]),
+            float(base[1]),
+            float(base[2]),
+        )
+        held = dict(held or {})
+        root = ET.parse(self.urdf_path).getroot()
+        links = {el.get("name", ""): el for el in root.findall("link")}
+        joints = [self._joint(el) for el in root.findall("joint")]
+        children = {j.child for j in joints}
+        roots = [n for n in links if n not in children]
+        if len(roots) != 1:
+            raise InputError(f"urdf: expected one root link, found {roots}")
+        # topological order, joints in file order (PyBullet's link numbering)
+        order = [roots[0]]
+        placed = {roots[0]}
+        joint_of: dict[str, _Joint] = {}
+        pending = list(joints)
+        while pending:
+            rest = [j for j in pending if j.parent not in placed]
+            ready = [j for j in pending if j.parent in placed]
+            if not ready:
+                raise InputError("urdf: joints do not form a tree rooted at the root link")
+            for j in ready:
+                order.append(j.child)
+                placed.add(j.child)
+                joint_of[j.child] = j
+            pending = rest
+        unknown = set(held) - {j.name for j in joints}
+        if unknown:
+            raise InputError(f"held: no such joints {sorted(unknown)}")
+        self.link_names: tuple[str, ...] = tuple(order)
+        index = {n: i for i, n in enumerate(order)}
+        L = len(order)
+        parents = np.full(L, -1, dtype=np.int64)
+        xyz = np.zeros((L, 3))
+        rpy = np.zeros((L, 3))
+        axes = np.zeros((L, 3))
+        kinds = np.zeros(L, dtype=np.int64)
+        dof_index = np.full(L, -1, dtype=np.int64)
+        held_v = np.zeros(L)
+        xyz[0] = base
+        names: list[str] = []
+        lower: list[float] = []
+        upper: list[float] = []
+        # links rigidly attached to each other (fixed or held joints) form one group
+        group = list(range(L))
+        for i, name in enumerate(order[1:], start=1):
+            j = joint_of[name]
+            parents[i] = index[j.parent]
+            xyz[i], rpy[i], axes[i] = j.xyz, j.rpy, j.axis
+            kinds[i] = _KINDS[j.kind]
+            if kinds[i] == _FIXED or j.name in held:
+                group[i] = group[parents[i]]
+            if kinds[i] != _FIXED:
+                if j.name in held:
+                    held_v[i] = float(held[j.name])
+                else:
+                    dof_index[i] = len(names)
+                    names.append(j.name)
+                    lower.append(j.lower)
+                    upper.append(j.upper)
+        self.joint_names: tuple[str, ...] = tuple(names)
+        self.lower = np.array(lower, dtype=np.float64)
+        self.upper = np.array(upper, dtype=np.float64)
+        self._chain = _core.KinematicChain(
+            parents, xyz, rpy, axes, kinds, dof_index, held_v, self.lower, self.upper
+        )
+        self._parents = parents
+        self._group = np.array(group, dtype=np.int64)
+        self._links_xml = links
+        ee = ee_link if ee_link is not None else order[-1]
+        if ee not in index:
+            raise InputError(f"ee_link: no link named {ee!r}")
+        self.ee_link = ee
+        self._ee_index = index[ee]
+        self._extra_exclusions = tuple(adjacent_exclusions)
+        for a, b in self._extra_exclusions:
+            if a not in index or b not in index:
+                raise InputError(f"adjacent_exclusions: unknown link in ({a!r}, {b!r})")
+
+    @staticmethod
+    def _joint(el: ET.Element) -> _Joint:
+        xyz, rpy = _origin(el.find("origin"))
+        axis_el = el.find("axis")
+        axis = _floats(axis_el.get("xyz") if axis_el is not None else None, (1.0, 0.0, 0.0))
+        kind = el.get("type", "fixed")
+        if kind not in _KINDS:
+            raise InputError(f"urdf: joint {el.get('name')!r} has unsupported type {kind!r}")
+        lim = el.find("limit")
+        if kind == "continuous" or lim is None:
+            lo, hi = -math.inf, math.inf
+        else:
+            lo, hi = float(lim.get("lower", "0")), float(lim.get("upper", "0"))
+        parent = el.find("parent")
+        child = el.find("child")
+        if parent is None or child is None:
+            raise InputError(f"urdf: joint {el.get('name')!r} lacks a parent or child")
+        return _Joint(
+            name=el.get("name", ""),
+            kind=kind,
+            parent=parent.get("link", ""),
+            child=child.get("link", ""),
+            xyz=xyz,  # type: ignore[arg-type]
+            rpy=rpy,  # type: ignore[arg-type]
+            axis=axis,  # type: ignore[arg-type]
+            lower=lo,
+            upper=hi,
+        )
+
+    # ---------------------------------------------------------------- kinematics
+
+    @property
+    def dof(self) -> int:
+        """Length of a configuration vector."""
+        return len(self.joint_names)
+
+    @property
+    def num_links(self) -> int:
+        return len(self.link_names)
+
+    def link_index(self, name: str) -> int:
+        """Index of link ``name`` in :attr:`link_names` (and in :meth:`fk`'s output)."""
+        try:
+            return self.link_names.index(name)
+        except ValueError:
+            raise InputError(f"link: no link named {name!r}") from None
+
+    def _configs(self, q: Any) -> tuple[np.ndarray, Origin, bool, np.dtype]:
+        arr, origin = float_array(q, "q")
+        dtype = arr.dtype
+        single = arr.ndim == 1
+        if single:
+            arr = arr[None]
+        if arr.ndim != 2 or arr.shape[1] != self.dof:
+            raise InputError(
+                f"q: expected shape (B, {self.dof}) or ({self.dof},), got {tuple(np.shape(q))}"
+            )
+        return np.ascontiguousarray(arr, dtype=np.float64), origin, single, dtype
+
+    def fk(self, q: Any) -> Any:
+        """World poses of every link: ``(B, L, 4, 4)`` homogeneous matrices for ``q``
+        ``(B, dof)`` (``(L, 4, 4)`` for a single ``(dof,)`` configuration), in the order
+        of :attr:`link_names`. float64, or the float dtype of ``q``; torch in, torch out.
+
+        Raises:
+            InputError: wrong shape, non-numeric or non-finite joint values.
+        """
+        arr, origin, single, dtype = self._configs(q)
+        out = self._chain.fk(arr).astype(dtype, copy=False)
+        return origin.back(out[0] if single else out)
+
+    def link_positions(self, q: Any, link: str | int) -> Any:
+        """World position ``(B, 3)`` of one link's origin (faster than :meth:`fk`)."""
+        i = link if isinstance(link, int) else self.link_index(link)
+        if not 0 <= i < self.num_links:
+            raise InputError(f"link: index {i} out of range for {self.num_links} links")
+        arr, origin, single, dtype = self._configs(q)
+        out = self._chain.link_positions(arr, i).astype(dtype, copy=False)
+        return origin.back(out[0] if single else out)
+
+    def ee(self, q: Any) -> Any:
+        """End-effector positions ``(B, 3)`` (the origin of :attr:`ee_link`)."""
+        return self.link_positions(q, self._ee_index)
+
+    def within_limits(self, q: Any) -> Any:
+        """``(B,)`` bool: every joint value within ``[lower, upper]`` (inclusive)."""
+        arr, origin, single, _ = self._configs(q)
+        if not np.all(np.isfinite(arr)):
+            raise InputError("q: joint values must be finite")
+        out = np.all((arr >= self.lower) & (arr <= self.upper), axis=1)
+        return origin.back(out[0:1] if single else out)
+
+    def random_configurations(self, n: int, seed: int | None = None) -> np.ndarray:
+        """``(n, dof)`` float64 configurations uniform within the joint limits."""
+        if not np.all(np.isfinite(self.lower) & np.isfinite(self.upper)):
+            raise InputError("robot: uniform sampling needs finite joint limits")
+        rng = np.random.default_rng(seed)
+        return rng.uniform(self.lower, self.upper, size=(int(n), self.dof))
+
+    # ---------------------------------------------------------------- collision geometry
+
+    def link_vertices(self, link: str) -> np.ndarray | None:
+        """Collision vertices ``(N, 3)`` of one link in its frame (``None`` if it has
+        none): every ``<collision>`` mesh (scaled, placed by its ``<origin>``) or primitive."""
+        el = self._links_xml.get(link)
+        if el is None:
+            raise InputError(f"link: no link named {link!r}")
+        parts = []
+        for col in el.findall("collision"):
+            geom = col.find("geometry")
+            if geom is None:
+                continue
+            xyz, rpy = _origin(col.find("origin"))
+            mesh = geom.find("mesh")
+            if mesh is not None:
+                fn = mesh.get("filename", "")
+                if fn.startswith("package://"):
+                    fn = fn[len("package://") :]
+                path = Path(fn) if os.path.isabs(fn) else self.urdf_path.parent / fn
+                v = load_mesh_vertices(path) * np.array(_floats(mesh.get("scale"), (1.0, 1.0, 1.0)))
+            else:
+                prim = _primitive_vertices(geom)
+                if prim is None:
+                    continue
+                v = prim
+            parts.append(v @ _rpy_matrix(rpy).T + np.array(xyz))
+        return np.vstack(parts) if parts else None
+
+    @property
+    def capsules(self) -> Capsules:
+        """One fitted capsule per link with collision geometry (cached per URDF file)."""
+        link, a, b, r = _fit_capsules(str(self.urdf_path.resolve()), self.link_names, self)
+        return Capsules(link=link, a=a, b=b, radius=r)
+
+    @property
+    def self_collision_pairs(self) -> list[tuple[str, str]]:
+        """Link pairs tested for self-collision.
+
+        All pairs of links with collision geometry, except: links rigidly attached to each
+        other (fixed or held joints between them: for the Panda, link7, hand and fingers
+        are one body), links in adjacent rigid bodies (one moving joint between them), and
+        the robot's ``adjacent_exclusions`` (pairs whose capsules overlap over much of the
+        joint range although the real meshes cannot meet; see :class:`Panda`).
+        """
+        caps = self.capsules
+        with_geom = sorted(set(caps.link.tolist()))
+        group = self._group
+        parent_group = {
+            int(group[i]): int(group[self._parents[i]])
+            for i in range(1, self.num_links)
+            if group[i] != group[self._parents[i]]
+        }
+        excluded = {frozenset(p) for p in self._extra_exclusions}
+        out = []
+        for x, i in enumerate(with_geom):
+            for j in with_geom[x + 1 :]:
+                gi, gj = int(group[i]), int(group[j])
+                if gi == gj or parent_group.get(gi) == gj or parent_group.get(gj) == gi:
+                    continue
+                pair = (self.link_names[i], self.link_names[j])
+                if frozenset(pair) in excluded:
+                    continue
+                out.append(pair)
+        return out
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(urdf={str(self.urdf_path)!r}, dof={self.dof}, "
+            f"base_position={self.base_position})"
+        )
+
+
+_CAPSULE_CACHE: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _fit_capsules(
+    key: str, link_names: tuple[str, ...], robot: UrdfRobot
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    if key not in _CAPSULE_CACHE:
+        links, a_s, b_s, r_s = [], [], [], []
+        for i, name in enumerate(link_names):
+            v = robot.link_vertices(name)
+            if v is None:
+                continue
+            a, b, r = _core.fit_capsule(np.ascontiguousarray(v, dtype=np.float64), HULL_MARGIN)
+            links.append(i)
+            a_s.append(a)
+            b_s.append(b)
+            r_s.append(r)
+        out = (
+            np.array(links, dtype=np.int64),
+            np.array(a_s, dtype=np.float64).reshape(-1, 3),
+            np.array(b_s, dtype=np.float64).reshape(-1, 3),
+            np.array(r_s, dtype=np.float64),
+        )
+        for arr in out:
+            arr.setflags(write=False)
+        _CAPSULE_CACHE[key] = out
+    return _CAPSULE_CACHE[key]
+
+
+def panda_urdf() -> Path:
+    """Path of ``franka_panda/panda.urdf`` in ``pybullet_data``."""
+    try:
+        import pybullet_data
+    except ImportError as e:  # pragma: no cover - pybullet is a dependency
+        raise ImportError("mace.robots.Panda needs pybullet (pip install pybullet)") from e
+    return Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+
+
+class Panda(UrdfRobot):
+    """The Franka Emika Panda of ``pybullet_data``: 7 revolute joints, fingers held open.
+
+    Links (``link_names``, PyBullet's numbering shifted by one: index 0 is the base):
+    ``panda_link0`` … ``panda_link7``, ``panda_link8``, ``panda_hand``,
+    ``panda_leftfinger``, ``panda_rightfinger``, ``panda_grasptarget``. The end effector is
+    ``panda_grasptarget`` (10.5 cm beyond the hand flange, between the fingertips).
+
+    Self-collision: besides adjacent links, the pairs (link5, link7-body) are not tested —
+    with link7, the hand and the fingers rigidly attached, the capsule of link5's long
+    forearm section overlaps the wrist flange's capsule for most wrist angles though the
+    meshes never touch. See :attr:`self_collision_pairs` for the full list.
+
+    Args:
+        base_position: world position of ``panda_link0`` (no rotation).
+        finger_opening: the value both finger joints are held at (0 … 0.04 m; 0.04 = open).
+    """
+
+    def __init__(
+        self, base_position: Sequence[float] = (0.0, 0.0, 0.0), finger_opening: float = 0.04
+    ) -> None:
+        if not (isinstance(finger_opening, (int, float)) and 0.0 <= finger_opening <= 0.04):
+            raise InputError(
+                f"finger_opening: expected a value in [0, 0.04], got {finger_opening!r}"
+            )
+        super().__init__(
+            panda_urdf(),
+            base_position=base_position,
+            held={"panda_finger_joint1": finger_opening, "panda_finger_joint2": finger_opening},
+            ee_link="panda_grasptarget",
+            adjacent_exclusions=_PANDA_EXCLUSIONS,
+        )
+        self.finger_opening = float(finger_opening)
+
+    def __repr__(self) -> str:
+        return f"Panda(base_position={self.base_position})"
+
+
+#: Non-adjacent Panda link pairs not tested for self-collision (see :class:`Panda`).
+_PANDA_EXCLUSIONS: tuple[tuple[str, str], ...] = ()

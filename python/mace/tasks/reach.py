@@ -1,0 +1,83 @@
+"""Reaching a target with a robot arm around obstacles: the inverse-kinematics task."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from mace.collision import ArmCheck, ArmChecker, Box
+from mace.errors import InputError
+from mace.robots import Panda, UrdfRobot
+
+if TYPE_CHECKING:
+    from mace.tasks.scenes import Scene
+
+__all__ = ["ReachTask"]
+
+
+class ReachTask:
+    """Score joint configurations by collision and distance to a target.
+
+    ``score(q) = 1[collision-free and within the joint limits] · exp(−‖ee(q) − target‖)``
+    with distances in metres: 1 at the target, ``e^{-0.1} ≈ 0.905`` 10 cm away.
+
+    Args:
+        target: ``(3,)`` end-effector target (world frame, m).
+        obstacles: :class:`~mace.scoring.Box` obstacles.
+        robot: the arm; default ``Panda(base_position=(−0.6, 0, 0))``, the scenes' placement.
+        floor, self_collision, margin: as for :class:`~mace.scoring.ArmChecker`.
+    """
+
+    def __init__(
+        self,
+        target: Sequence[float] | np.ndarray,
+        obstacles: Iterable[Box] = (),
+        robot: UrdfRobot | None = None,
+        floor: bool = True,
+        self_collision: bool = True,
+        margin: float = 0.0,
+    ) -> None:
+        t = np.asarray(target, dtype=np.float64)
+        if t.shape != (3,) or not np.all(np.isfinite(t)):
+            raise InputError(f"target: expected 3 finite numbers, got {target!r}")
+        self.target = t
+        self.robot = robot if robot is not None else Panda(base_position=(-0.6, 0.0, 0.0))
+        self.checker = ArmChecker(
+            self.robot, obstacles, floor=floor, self_collision=self_collision, margin=margin
+        )
+
+    @classmethod
+    def from_scene(cls, scene: Scene, **kwargs: Any) -> ReachTask:
+        """The task of a :class:`~mace.tasks.scenes.Scene` (its target, obstacles, robot)."""
+        return cls(scene.target, scene.obstacles, scene.robot, **kwargs)
+
+    @property
+    def obstacles(self) -> tuple[Box, ...]:
+        return self.checker.obstacles
+
+    def check(self, x: Any) -> ArmCheck:
+        """The checker's detailed result for configurations ``x`` ``(n, dof)`` (numpy)."""
+        q = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else x
+        return self.checker.check_detailed(q)
+
+    def score(self, x: Any) -> torch.Tensor:
+        """``(n,)`` scores in [0, 1] of configurations ``x`` ``(n, dof)`` (tensor or array).
+
+        Returns a torch tensor on ``x``'s device (the CPU for arrays), in ``x``'s float
+        dtype (float32 for anything that is not float32/float64).
+        """
+        if isinstance(x, torch.Tensor):
+            device = x.device
+            dtype = x.dtype if x.dtype in (torch.float32, torch.float64) else torch.float32
+        else:
+            device, dtype = torch.device("cpu"), torch.float32
+        r = self.check(x)
+        dist = np.linalg.norm(np.asarray(r.ee, dtype=np.float64) - self.target, axis=1)
+        s = np.where(np.asarray(r.collides), 0.0, np.exp(-dist))
+        return torch.from_numpy(s).to(device=device, dtype=dtype)
+
+    def __repr__(self) -> str:
+        return f"ReachTask(target={self.target.tolist()}, {len(self.obstacles)} boxes)"

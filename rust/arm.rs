@@ -1,0 +1,406 @@
+//! Batched collision checking of an arm (a [`Chain`] with capsules on its links) against
+//! oriented boxes, a floor plane and itself.
+//!
+//! Per configuration, in this order and stopping at the first hit:
+//! 1. joint limits — a configuration outside them is reported as [`Verdict::OutOfLimits`];
+//! 2. the floor `z = floor_z` — capsules of the links marked for it (the base link, which
+//!    stands on the floor, is not) must stay strictly above it by `margin`;
+//! 3. the boxes — a capsule within `margin` of a box collides. A bounding-sphere test
+//!    (capsule's sphere against the box, exact point–box distance) rejects far pairs before
+//!    the exact segment–box distance;
+//! 4. self-collision — the listed capsule pairs (non-adjacent links) may not overlap;
+//!    bounding spheres first, then the exact segment–segment distance.
+//!
+//! The end-effector position is reported for every configuration, whatever the verdict.
+
+use crate::error::{InputError, Result};
+use crate::geometry::{segment_segment_dist2, Capsule, Obb};
+use crate::kinematics::{Chain, Pose};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// Outcome of checking one configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Verdict {
+    Free = 0,
+    OutOfLimits = 1,
+    Floor = 2,
+    Obstacle = 3,
+    SelfCollision = 4,
+}
+
+/// A capsule attached to a link, in the link's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkCapsule {
+    pub link: usize,
+    pub capsule: Capsule,
+}
+
+/// What to check against.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub boxes: Vec<Obb>,
+    /// Height of the floor plane, or `None` for no floor.
+    pub floor_z: Option<f64>,
+    pub self_collision: bool,
+    /// Clearance the capsules must keep from boxes and floor (≥ 0).
+    pub margin: f64,
+}
+
+/// An arm and a scene, ready to check batches of configurations.
+#[derive(Debug, Clone)]
+pub struct Checker {
+    chain: Chain,
+    capsules: Vec<LinkCapsule>,
+    /// Per capsule: local midpoint and bounding radius (half length + radius).
+    mids: Vec<(Vector3<f64>, f64)>,
+    floor_caps: Vec<usize>,
+    self_pairs: Vec<(usize, usize)>,
+    ee_link: usize,
+    boxes: Vec<(Obb, f64)>,
+    floor_z: Option<f64>,
+    margin: f64,
+}
+
+impl Checker {
+    /// `floor_links[l]` says whether link `l`'s capsules are checked against the floor;
+    /// `self_pairs` lists the link pairs checked for self-collision (both orders are the
+    /// same pair); `ee_link` is the link whose origin is the end effector.
+    pub fn new(
+        chain: Chain,
+        capsules: Vec<LinkCapsule>,
+        floor_links: &[bool],
+        self_pairs: &[(usize, usize)],
+        ee_link: usize,
+        scene: Scene,
+    ) -> Result<Checker> {
+        let l = chain.len();
+        if floor_links.len() != l {
+            return Err(InputError::new(
+                "floor_links",
+                format!(
+                    "expected one flag per link ({l}), got {}",
+                    floor_links.len()
+                ),
+            ));
+        }
+        if ee_link >= l {
+            return Err(InputError::new(
+                "ee_link",
+                format!("link index {ee_link} out of range for {l} links"),
+            ));
+        }
+        for (i, c) in capsules.iter().enumerate() {
+            let k = &c.capsule;
+            let finite = k.a.iter().chain(k.b.iter()).all(|v| v.is_finite());
+            if c.link >= l || !finite || !(k.radius >= 0.0 && k.radius.is_finite()) {
+                return Err(InputError::new(
+                    "capsules",
+                    format!("capsule {i}: needs a link index < {l}, finite ends, radius ≥ 0"),
+                ));
+            }
+        }
+        if !(scene.margin >= 0.0 && scene.margin.is_finite()) {
+            return Err(InputError::new(
+                "margin",
+                format!("must be a finite number ≥ 0, got {}", scene.margin),
+            ));
+        }
+        if let Some(z) = scene.floor_z {
+            if !z.is_finite() {
+                return Err(InputError::new("floor", "floor height must be finite"));
+            }
+        }
+        for (i, b) in scene.boxes.iter().enumerate() {
+            let ok = b.center.iter().chain(b.half.iter()).all(|v| v.is_finite())
+                && b.half.iter().all(|h| *h > 0.0)
+                && b.rot.iter().all(|v| v.is_finite());
+            if !ok {
+                return Err(InputError::new(
+                    "obstacles",
+                    format!("box {i}: needs a finite centre and finite sizes > 0"),
+                ));
+            }
+        }
+        let mut pairs = Vec::new();
+        if scene.self_collision {
+            for &(a, b) in self_pairs {
+                if a >= l || b >= l || a == b {
+                    return Err(InputError::new(
+                        "self_pairs",
+                        format!("pair ({a}, {b}): needs two different link indices < {l}"),
+                    ));
+                }
+                for (i, ci) in capsules.iter().enumerate() {
+                    for (j, cj) in capsules.iter().enumerate() {
+                        if ci.link == a && cj.link == b {
+                            pairs.push((i, j));
+                        }
+                    }
+                }
+            }
+        }
+        let mids = capsules
+            .iter()
+            .map(|c| {
+                let k = &c.capsule;
+                ((k.a + k.b) * 0.5, 0.5 * (k.b - k.a).norm() + k.radius)
+            })
+            .collect();
+        let floor_caps = (0..capsules.len())
+            .filter(|&i| floor_links[capsules[i].link])
+            .collect();
+        let boxes = scene
+            .boxes
+            .into_iter()
+            .map(|b| {
+                let r = b.bounding_radius();
+                (b, r)
+            })
+            .collect();
+        Ok(Checker {
+            chain,
+            capsules,
+            mids,
+            floor_caps,
+            self_pairs: pairs,
+            ee_link,
+            boxes,
+            floor_z: scene.floor_z,
+            margin: scene.margin,
+        })
+    }
+
+    pub fn chain(&self) -> &Chain {
+        &self.chain
+    }
+
+    /// Number of capsule pairs tested for self-collision.
+    pub fn num_self_pairs(&self) -> usize {
+        self.self_pairs.len()
+    }
+
+    /// Checks one configuration (finite, of length `dof`); `scratch` holds `chain.len()`
+    /// poses and `world` one entry per capsule.
+    #[inline]
+    pub fn check_one(
+        &self,
+        q: &[f64],
+        poses: &mut [Pose],
+        world: &mut [WorldCapsule],
+    ) -> (Verdict, Vector3<f64>) {
+        self.chain.fk_into(q, poses);
+        let ee = poses[self.ee_link].pos;
+        if !self.chain.within_limits(q) {
+            return (Verdict::OutOfLimits, ee);
+        }
+        for (i, c) in self.capsules.iter().enumerate() {
+            let p = &poses[c.link];
+            let (mid, br) = self.mids[i];
+            world[i] = WorldCapsule {
+                a: p.apply(&c.capsule.a),
+                b: p.apply(&c.capsule.b),
+                mid: p.apply(&mid),
+                bound: br,
+                radius: c.capsule.radius,
+            };
+        }
+        if let Some(z) = self.floor_z {
+            let limit = z + self.margin;
+            for &i in &self.floor_caps {
+                let w = &world[i];
+                if w.a.z.min(w.b.z) - w.radius <= limit {
+                    return (Verdict::Floor, ee);
+                }
+            }
+        }
+        for (b, br) in &self.boxes {
+            for w in world.iter() {
+                let reach = w.bound + self.margin;
+                // bounding spheres, then the capsule's sphere against the box itself
+                if (w.mid - b.center).norm_squared() > (reach + br) * (reach + br) {
+                    continue;
+                }
+                if b.point_dist2(&w.mid) > reach * reach {
+                    continue;
+                }
+                if b.segment_within(&w.a, &w.b, w.radius + self.margin) {
+                    return (Verdict::Obstacle, ee);
+                }
+            }
+        }
+        for &(i, j) in &self.self_pairs {
+            let (u, v) = (&world[i], &world[j]);
+            let reach = u.bound + v.bound;
+            if (u.mid - v.mid).norm_squared() > reach * reach {
+                continue;
+            }
+            let r = u.radius + v.radius;
+            if segment_segment_dist2(&u.a, &u.b, &v.a, &v.b) <= r * r {
+                return (Verdict::SelfCollision, ee);
+            }
+        }
+        (Verdict::Free, ee)
+    }
+
+    /// Checks a `(batch, dof)` row-major batch: verdicts `(batch,)` and end-effector
+    /// positions `(batch, 3)`. Non-finite joint values are refused.
+    pub fn check_batch(&self, q: &[f64]) -> Result<(Vec<Verdict>, Vec<f64>)> {
+        let batch = self.chain.check_configs(q)?;
+        let dof = self.chain.dof();
+        let mut verdicts = vec![Verdict::Free; batch];
+        let mut ee = vec![0.0; batch * 3];
+        const CHUNK: usize = 256;
+        verdicts
+            .par_chunks_mut(CHUNK)
+            .zip(ee.par_chunks_mut(3 * CHUNK))
+            .zip(q.par_chunks(dof * CHUNK))
+            .for_each(|((vc, ec), qc)| {
+                let mut poses = vec![Pose::IDENTITY; self.chain.len()];
+                let mut world = vec![WorldCapsule::default(); self.capsules.len()];
+                for ((v, e), qq) in vc.iter_mut().zip(ec.chunks_mut(3)).zip(qc.chunks(dof)) {
+                    let (verdict, p) = self.check_one(qq, &mut poses, &mut world);
+                    *v = verdict;
+                    e.copy_from_slice(p.as_slice());
+                }
+            });
+        Ok((verdicts, ee))
+    }
+
+    /// World capsules (ends and radius) of one configuration: for tests and plots.
+    pub fn world_capsules(&self, q: &[f64]) -> Result<Vec<Capsule>> {
+        if self.chain.check_configs(q)? != 1 {
+            return Err(InputError::new("q", "expected a single configuration"));
+        }
+        let mut poses = vec![Pose::IDENTITY; self.chain.len()];
+        self.chain.fk_into(q, &mut poses);
+        Ok(self
+            .capsules
+            .iter()
+            .map(|c| {
+                let p = &poses[c.link];
+                Capsule {
+                    a: p.apply(&c.capsule.a),
+                    b: p.apply(&c.capsule.b),
+                    radius: c.capsule.radius,
+                }
+            })
+            .collect())
+    }
+}
+
+/// A capsule in world coordinates with its bounding sphere.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WorldCapsule {
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    mid: Vector3<f64>,
+    bound: f64,
+    radius: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::{JointKind, LinkSpec, Source};
+
+    /// A vertical 2-link arm: base at the origin, link 1 revolute about y at height 0.5,
+    /// link 2 revolute about y 0.5 further along z; each link a capsule of radius 0.05.
+    fn arm(scene: Scene) -> Checker {
+        let mk = |parent, z: f64, kind, d| LinkSpec {
+            parent,
+            xyz: [0.0, 0.0, z],
+            rpy: [0.0; 3],
+            axis: [0.0, 1.0, 0.0],
+            kind,
+            source: Source::Dof(d),
+        };
+        let specs = [
+            mk(None, 0.0, JointKind::Fixed, 0),
+            mk(Some(0), 0.5, JointKind::Revolute, 0),
+            mk(Some(1), 0.5, JointKind::Revolute, 1),
+            mk(Some(2), 0.5, JointKind::Fixed, 0),
+        ];
+        let chain = Chain::new(&specs, &[-3.1, -3.1], &[3.1, 3.1]).unwrap();
+        let cap = |link, z0: f64, z1: f64| LinkCapsule {
+            link,
+            capsule: Capsule {
+                a: Vector3::new(0.0, 0.0, z0),
+                b: Vector3::new(0.0, 0.0, z1),
+                radius: 0.05,
+            },
+        };
+        let caps = vec![cap(0, 0.0, 0.5), cap(1, 0.0, 0.5), cap(2, 0.0, 0.5)];
+        Checker::new(
+            chain,
+            caps,
+            &[false, true, true, false],
+            &[(0, 2)],
+            3,
+            scene,
+        )
+        .unwrap()
+    }
+
+    fn scene(boxes: Vec<Obb>) -> Scene {
+        Scene {
+            boxes,
+            floor_z: Some(0.0),
+            self_collision: true,
+            margin: 0.0,
+        }
+    }
+
+    #[test]
+    fn verdicts_of_simple_poses() {
+        let wall = Obb::new([0.3, 0.0, 1.0], [0.05, 0.5, 0.5], [0.0, 0.0, 0.0, 1.0]);
+        let c = arm(scene(vec![wall]));
+        let (v, ee) = c.check_batch(&[0.0, 0.0, 0.0, 1.0, 3.2, 0.0]).unwrap();
+        assert_eq!(v[0], Verdict::Free);
+        assert!((ee[2] - 1.5).abs() < 1e-12);
+        // bending link 2 by 90° about y points it along +x at height 1.0: into the wall
+        assert_eq!(v[1], Verdict::Obstacle);
+        assert_eq!(v[2], Verdict::OutOfLimits);
+        // fold link 1 down to the floor
+        let (v, _) = c.check_batch(&[2.5, 0.0]).unwrap();
+        assert_eq!(v[0], Verdict::Floor);
+    }
+
+    #[test]
+    fn margin_and_self_collision() {
+        // the tip of link 2 (pointing along +x) stops 0.05 from the plate at x = 0.6
+        let plate = Obb::new([0.65, 0.0, 1.0], [0.05, 0.5, 0.5], [0.0, 0.0, 0.0, 1.0]);
+        let mut s = scene(vec![plate]);
+        let q = [0.0, std::f64::consts::FRAC_PI_2];
+        assert_eq!(arm(s.clone()).check_batch(&q).unwrap().0[0], Verdict::Free);
+        s.margin = 0.051;
+        assert_eq!(
+            arm(s.clone()).check_batch(&q).unwrap().0[0],
+            Verdict::Obstacle
+        );
+        // link 2 folded back onto the base link (0 and 2 are a checked pair)
+        let folded = [0.0, 3.0];
+        let c = arm(scene(vec![]));
+        let (v, _) = c.check_batch(&folded).unwrap();
+        assert_eq!(v[0], Verdict::SelfCollision);
+        let mut s = scene(vec![]);
+        s.self_collision = false;
+        let (v, _) = arm(s).check_batch(&folded).unwrap();
+        assert_eq!(v[0], Verdict::Free);
+    }
+
+    #[test]
+    fn bad_scenes_are_refused() {
+        let flat = Obb::new([0.0; 3], [0.1, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0]);
+        let c = std::panic::catch_unwind(|| arm(scene(vec![flat])));
+        assert!(c.is_err()); // arm() unwraps: the constructor returned an error
+        let mut s = scene(vec![]);
+        s.margin = -1.0;
+        assert!(std::panic::catch_unwind(|| arm(s)).is_err());
+        let c = arm(scene(vec![]));
+        assert_eq!(c.check_batch(&[0.0, f64::INFINITY]).unwrap_err().arg, "q");
+        assert_eq!(c.num_self_pairs(), 1);
+        assert_eq!(c.world_capsules(&[0.0, 0.0]).unwrap().len(), 3);
+    }
+}

@@ -1,0 +1,366 @@
+//! Bindings of the arm kinematics and collision core (`KinematicChain`, `ArmCollisionChecker`,
+//! `fit_capsule`). The Python wrappers (`mace.robots`, `mace.scoring`) hand in float64
+//! C-contiguous arrays of the right shapes; everything is re-checked here.
+
+use super::{detached, input_error, InputError};
+use crate::arm::{Checker, LinkCapsule, Scene, Verdict};
+use crate::geometry::{fit_capsule as core_fit_capsule, Capsule, Obb};
+use crate::kinematics::{Chain, JointKind, LinkSpec, Source};
+use nalgebra::Vector3;
+use numpy::ndarray::{Array1, Array2, Array4};
+use numpy::{
+    Element, IntoPyArray, PyArray1, PyArray2, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::PyRuntimeError;
+use pyo3::prelude::*;
+
+fn slice<'a, T: Element>(arg: &'static str, a: &'a PyReadonlyArray1<'_, T>) -> PyResult<&'a [T]> {
+    a.as_slice()
+        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
+}
+
+fn rows<'a, T: Element>(
+    arg: &'static str,
+    a: &'a PyReadonlyArray2<'_, T>,
+    n: Option<usize>,
+    cols: usize,
+) -> PyResult<&'a [T]> {
+    let shape = a.shape();
+    if shape[1] != cols || n.is_some_and(|n| shape[0] != n) {
+        let want = n.map_or("N".to_string(), |n| n.to_string());
+        return Err(InputError::new_err(format!(
+            "{arg}: expected shape ({want}, {cols}), got {shape:?}"
+        )));
+    }
+    a.as_slice()
+        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
+}
+
+fn len_is(arg: &'static str, got: usize, want: usize) -> PyResult<()> {
+    if got != want {
+        return Err(InputError::new_err(format!(
+            "{arg}: expected {want} entries (one per link), got {got}"
+        )));
+    }
+    Ok(())
+}
+
+fn internal(e: impl std::fmt::Display) -> PyErr {
+    PyRuntimeError::new_err(format!("internal error: {e}"))
+}
+
+/// A kinematic tree for batched forward kinematics (built by `mace.robots`).
+#[pyclass(module = "mace._core", frozen)]
+pub struct KinematicChain {
+    chain: Chain,
+}
+
+#[pymethods]
+impl KinematicChain {
+    #[new]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        parents: PyReadonlyArray1<'_, i64>,
+        xyz: PyReadonlyArray2<'_, f64>,
+        rpy: PyReadonlyArray2<'_, f64>,
+        axes: PyReadonlyArray2<'_, f64>,
+        kinds: PyReadonlyArray1<'_, i64>,
+        dof_index: PyReadonlyArray1<'_, i64>,
+        held: PyReadonlyArray1<'_, f64>,
+        lower: PyReadonlyArray1<'_, f64>,
+        upper: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Self> {
+        let parents = slice("parents", &parents)?;
+        let l = parents.len();
+        let xyz = rows("xyz", &xyz, Some(l), 3)?;
+        let rpy = rows("rpy", &rpy, Some(l), 3)?;
+        let axes = rows("axes", &axes, Some(l), 3)?;
+        let kinds = slice("kinds", &kinds)?;
+        let dof_index = slice("dof_index", &dof_index)?;
+        let held = slice("held", &held)?;
+        len_is("kinds", kinds.len(), l)?;
+        len_is("dof_index", dof_index.len(), l)?;
+        len_is("held", held.len(), l)?;
+        let mut specs = Vec::with_capacity(l);
+        for i in 0..l {
+            let kind = JointKind::from_code(kinds[i]).ok_or_else(|| {
+                InputError::new_err(format!(
+                    "kinds: link {i}: expected 0 (fixed), 1 (revolute) or 2 (prismatic), got {}",
+                    kinds[i]
+                ))
+            })?;
+            let parent = match parents[i] {
+                p if p < 0 => None,
+                p => Some(p as usize),
+            };
+            let source = match dof_index[i] {
+                d if d < 0 => Source::Held(held[i]),
+                d => Source::Dof(d as usize),
+            };
+            let v3 = |a: &[f64]| [a[3 * i], a[3 * i + 1], a[3 * i + 2]];
+            specs.push(LinkSpec {
+                parent,
+                xyz: v3(xyz),
+                rpy: v3(rpy),
+                axis: v3(axes),
+                kind,
+                source,
+            });
+        }
+        let chain = Chain::new(&specs, slice("lower", &lower)?, slice("upper", &upper)?)
+            .map_err(input_error)?;
+        Ok(KinematicChain { chain })
+    }
+
+    /// Number of configuration entries.
+    #[getter]
+    fn dof(&self) -> usize {
+        self.chain.dof()
+    }
+
+    /// Number of links.
+    #[getter]
+    fn num_links(&self) -> usize {
+        self.chain.len()
+    }
+
+    /// Lower joint limits.
+    #[getter]
+    fn lower<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.chain.lower().to_vec().into_pyarray(py)
+    }
+
+    /// Upper joint limits.
+    #[getter]
+    fn upper<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.chain.upper().to_vec().into_pyarray(py)
+    }
+
+    /// World poses of all links, `(B, L, 4, 4)`, for configurations `q` `(B, dof)`.
+    fn fk<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray4<f64>>> {
+        let dof = self.chain.dof();
+        let qs = rows("q", &q, None, dof)?;
+        let b = q.shape()[0];
+        let out = detached(py, || self.chain.fk_batch(qs))?.map_err(input_error)?;
+        let arr = Array4::from_shape_vec((b, self.chain.len(), 4, 4), out).map_err(internal)?;
+        Ok(arr.into_pyarray(py))
+    }
+
+    /// World positions of link `link`, `(B, 3)`, for configurations `q` `(B, dof)`.
+    fn link_positions<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        link: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let dof = self.chain.dof();
+        let qs = rows("q", &q, None, dof)?;
+        let b = q.shape()[0];
+        let out = detached(py, || self.chain.link_positions(qs, link))?.map_err(input_error)?;
+        let arr = Array2::from_shape_vec((b, 3), out).map_err(internal)?;
+        Ok(arr.into_pyarray(py))
+    }
+}
+
+/// `(a, b, radius)` of a capsule.
+type CapsuleOut<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64);
+
+/// The smallest capsule holding every point of `points` `(N, 3)`, grown by `pad`:
+/// returns `(a, b, radius)`.
+#[pyfunction]
+fn fit_capsule<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    pad: f64,
+) -> PyResult<CapsuleOut<'py>> {
+    if !(pad >= 0.0 && pad.is_finite()) {
+        return Err(InputError::new_err(format!(
+            "pad: must be finite and ≥ 0, got {pad}"
+        )));
+    }
+    let p = rows("points", &points, None, 3)?;
+    let pts: Vec<Vector3<f64>> = p
+        .chunks(3)
+        .map(|c| Vector3::new(c[0], c[1], c[2]))
+        .collect();
+    let cap = detached(py, || core_fit_capsule(&pts, pad))?
+        .ok_or_else(|| InputError::new_err("points: expected at least one point, all finite"))?;
+    let v = |x: Vector3<f64>| Array1::from(vec![x.x, x.y, x.z]).into_pyarray(py);
+    Ok((v(cap.a), v(cap.b), cap.radius))
+}
+
+/// Batched collision checker of an arm against boxes, a floor and itself (see
+/// `mace.scoring.ArmChecker`).
+#[pyclass(module = "mace._core", frozen)]
+pub struct ArmCollisionChecker {
+    checker: Checker,
+}
+
+#[pymethods]
+impl ArmCollisionChecker {
+    #[new]
+    #[pyo3(signature = (
+        chain, capsule_links, capsule_a, capsule_b, capsule_radius, floor_links, self_pairs,
+        ee_link, box_centers, box_half_sizes, box_quats_xyzw, floor_z, self_collision, margin
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        chain: &KinematicChain,
+        capsule_links: PyReadonlyArray1<'_, i64>,
+        capsule_a: PyReadonlyArray2<'_, f64>,
+        capsule_b: PyReadonlyArray2<'_, f64>,
+        capsule_radius: PyReadonlyArray1<'_, f64>,
+        floor_links: PyReadonlyArray1<'_, bool>,
+        self_pairs: PyReadonlyArray2<'_, i64>,
+        ee_link: usize,
+        box_centers: PyReadonlyArray2<'_, f64>,
+        box_half_sizes: PyReadonlyArray2<'_, f64>,
+        box_quats_xyzw: PyReadonlyArray2<'_, f64>,
+        floor_z: Option<f64>,
+        self_collision: bool,
+        margin: f64,
+    ) -> PyResult<Self> {
+        let links = slice("capsule_links", &capsule_links)?;
+        let c = links.len();
+        let ca = rows("capsule_a", &capsule_a, Some(c), 3)?;
+        let cb = rows("capsule_b", &capsule_b, Some(c), 3)?;
+        let cr = slice("capsule_radius", &capsule_radius)?;
+        if cr.len() != c {
+            return Err(InputError::new_err(format!(
+                "capsule_radius: expected {c} entries, got {}",
+                cr.len()
+            )));
+        }
+        let v3 = |a: &[f64], i: usize| Vector3::new(a[3 * i], a[3 * i + 1], a[3 * i + 2]);
+        let mut capsules = Vec::with_capacity(c);
+        for i in 0..c {
+            if links[i] < 0 {
+                return Err(InputError::new_err(format!(
+                    "capsule_links: capsule {i} has a negative link index"
+                )));
+            }
+            capsules.push(LinkCapsule {
+                link: links[i] as usize,
+                capsule: Capsule {
+                    a: v3(ca, i),
+                    b: v3(cb, i),
+                    radius: cr[i],
+                },
+            });
+        }
+        let pairs_flat = rows("self_pairs", &self_pairs, None, 2)?;
+        let mut pairs = Vec::with_capacity(pairs_flat.len() / 2);
+        for p in pairs_flat.chunks(2) {
+            if p[0] < 0 || p[1] < 0 {
+                return Err(InputError::new_err("self_pairs: link indices must be ≥ 0"));
+            }
+            pairs.push((p[0] as usize, p[1] as usize));
+        }
+        let n = box_centers.shape()[0];
+        let centers = rows("box_centers", &box_centers, Some(n), 3)?;
+        let halves = rows("box_half_sizes", &box_half_sizes, Some(n), 3)?;
+        let quats = rows("box_quats_xyzw", &box_quats_xyzw, Some(n), 4)?;
+        let mut boxes = Vec::with_capacity(n);
+        for i in 0..n {
+            let q = &quats[4 * i..4 * i + 4];
+            let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !(norm.is_finite() && (norm - 1.0).abs() < 1e-6) {
+                return Err(InputError::new_err(format!(
+                    "box_quats_xyzw: box {i}: expected a unit quaternion, got {q:?}"
+                )));
+            }
+            let c3 = [centers[3 * i], centers[3 * i + 1], centers[3 * i + 2]];
+            let h3 = [halves[3 * i], halves[3 * i + 1], halves[3 * i + 2]];
+            boxes.push(Obb::new(c3, h3, [q[0], q[1], q[2], q[3]]));
+        }
+        let scene = Scene {
+            boxes,
+            floor_z,
+            self_collision,
+            margin,
+        };
+        let checker = Checker::new(
+            chain.chain.clone(),
+            capsules,
+            slice("floor_links", &floor_links)?,
+            &pairs,
+            ee_link,
+            scene,
+        )
+        .map_err(input_error)?;
+        Ok(ArmCollisionChecker { checker })
+    }
+
+    /// Number of capsule pairs tested for self-collision.
+    #[getter]
+    fn num_self_pairs(&self) -> usize {
+        self.checker.num_self_pairs()
+    }
+
+    /// Checks configurations `q` `(B, dof)`: returns `(collides (B,) bool, ee (B, 3),
+    /// verdict (B,) uint8)` with verdicts 0 free, 1 outside the joint limits, 2 floor,
+    /// 3 obstacle, 4 self-collision (the first found, in that order).
+    #[allow(clippy::type_complexity)]
+    fn check<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<u8>>,
+    )> {
+        let dof = self.checker.chain().dof();
+        let qs = rows("q", &q, None, dof)?;
+        let b = q.shape()[0];
+        let (verdicts, ee) = detached(py, || self.checker.check_batch(qs))?.map_err(input_error)?;
+        let collides: Vec<bool> = verdicts.iter().map(|v| *v != Verdict::Free).collect();
+        let codes: Vec<u8> = verdicts.iter().map(|v| *v as u8).collect();
+        let ee = Array2::from_shape_vec((b, 3), ee).map_err(internal)?;
+        Ok((
+            collides.into_pyarray(py),
+            ee.into_pyarray(py),
+            codes.into_pyarray(py),
+        ))
+    }
+
+    /// The world capsules of one configuration `q` `(dof,)`: `(a (C, 3), b (C, 3),
+    /// radius (C,))`.
+    #[allow(clippy::type_complexity)]
+    fn world_capsules<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<f64>>,
+    )> {
+        let qs = slice("q", &q)?;
+        let caps = self.checker.world_capsules(qs).map_err(input_error)?;
+        let c = caps.len();
+        let flat = |f: &dyn Fn(&Capsule) -> Vector3<f64>| {
+            let v: Vec<f64> = caps
+                .iter()
+                .flat_map(|k| f(k).iter().copied().collect::<Vec<_>>())
+                .collect();
+            Array2::from_shape_vec((c, 3), v)
+        };
+        let a = flat(&|k| k.a).map_err(internal)?;
+        let b = flat(&|k| k.b).map_err(internal)?;
+        let r: Vec<f64> = caps.iter().map(|k| k.radius).collect();
+        Ok((a.into_pyarray(py), b.into_pyarray(py), r.into_pyarray(py)))
+    }
+}
+
+pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<KinematicChain>()?;
+    m.add_class::<ArmCollisionChecker>()?;
+    m.add_function(wrap_pyfunction!(fit_capsule, m)?)?;
+    Ok(())
+}
