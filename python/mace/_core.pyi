@@ -10,6 +10,7 @@ __all__ = [
     "InputError",
     "KinematicChain",
     "__version__",
+    "_panic_for_tests",
     "chamfer_k",
     "fit_capsule",
     "knn",
@@ -97,3 +98,4 @@ class ArmCollisionChecker:
 def fit_capsule(
     points: npt.NDArray[np.float64], pad: float
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]: ...
+def _panic_for_tests() -> None: ...

@@ -184,7 +184,8 @@ class ArmChecker:
         )
 
     def check_detailed(self, q: Any) -> ArmCheck:
-        """Checks configurations ``q`` ``(B, dof)`` (or one ``(dof,)``).
+        """Checks configurations ``q`` ``(B, dof)`` (or one ``(dof,)``: then the outputs have
+        no batch axis).
 
         Returns:
             :class:`ArmCheck` ``(collides (B,) bool, ee (B, 3), verdict (B,) uint8)``. numpy
@@ -206,7 +207,7 @@ class ArmChecker:
         collides, ee, verdict = self._core.check(arr)
         ee = ee.astype(dtype, copy=False)
         if single:
-            collides, ee, verdict = collides[0:1], ee[0:1], verdict[0:1]
+            collides, ee, verdict = np.asarray(collides[0]), ee[0], np.asarray(verdict[0])
         return ArmCheck(origin.back(collides), origin.back(ee), origin.back(verdict))
 
     def check(self, q: Any) -> tuple[Any, Any]:

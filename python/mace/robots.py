@@ -352,12 +352,13 @@ class UrdfRobot:
         return self.link_positions(q, self._ee_index)
 
     def within_limits(self, q: Any) -> Any:
-        """``(B,)`` bool: every joint value within ``[lower, upper]`` (inclusive)."""
+        """``(B,)`` bool (``()`` for one ``(dof,)`` configuration): every joint value within
+        ``[lower, upper]`` (inclusive)."""
         arr, origin, single, _ = self._configs(q)
         if not np.all(np.isfinite(arr)):
             raise InputError("q: joint values must be finite")
         out = np.all((arr >= self.lower) & (arr <= self.upper), axis=1)
-        return origin.back(out[0:1] if single else out)
+        return origin.back(np.asarray(out[0]) if single else out)
 
     def random_configurations(self, n: int, seed: int | None = None) -> np.ndarray:
         """``(n, dof)`` float64 configurations uniform within the joint limits."""

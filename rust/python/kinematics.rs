@@ -358,7 +358,15 @@ impl ArmCollisionChecker {
     }
 }
 
+/// Panics inside a detached kernel: lets the tests check that a Rust panic reaches Python
+/// as a `RuntimeError`, never as a crash.
+#[pyfunction]
+fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
+    detached(py, || -> () { panic!("deliberate panic for the tests") })
+}
+
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add_class::<KinematicChain>()?;
     m.add_class::<ArmCollisionChecker>()?;
     m.add_function(wrap_pyfunction!(fit_capsule, m)?)?;

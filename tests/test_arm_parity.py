@@ -1,0 +1,177 @@
+"""Parity of mace's Panda kinematics and collision checks with PyBullet (DIRECT mode).
+
+- FK of every link against ``getLinkState(computeForwardKinematics=True)``: ≤ 1e-5 m and
+  ≤ 1e-5 rad on 1000 random configurations.
+- Collisions against ``getClosestPoints(distance=0)`` with the real (convex-hull) meshes on
+  20 random box scenes × 500 configurations, floor included: no configuration PyBullet
+  finds in contact may be reported free; the opposite (conservative) rate must stay ≤ 10%.
+- Self-collision of the tested link pairs: same rule, no misses.
+
+The larger versions (``-m slow``) use 5000 configurations and 100 scenes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from mace.robots import Panda
+from mace.scoring import ArmChecker, Box
+
+p = pytest.importorskip("pybullet")
+
+FINGERS = (9, 10)  # PyBullet joint indices of the two finger joints
+
+
+@pytest.fixture(scope="module")
+def bullet() -> Iterator[tuple[int, int, Panda]]:
+    robot = Panda()
+    cid = p.connect(p.DIRECT)
+    body = p.loadURDF(str(robot.urdf_path), useFixedBase=True, physicsClientId=cid)
+    yield cid, body, robot
+    p.disconnect(cid)
+
+
+def _set(cid: int, body: int, q: np.ndarray, fingers: float) -> None:
+    for j, v in enumerate(q):
+        p.resetJointState(body, j, float(v), physicsClientId=cid)
+    for j in FINGERS:
+        p.resetJointState(body, j, fingers, physicsClientId=cid)
+
+
+def _rotation_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle of ``a.T @ b``, accurate for small angles (from the skew-symmetric part)."""
+    r = a.T @ b
+    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / 2
+    return float(np.arctan2(np.linalg.norm(v), (np.trace(r) - 1) / 2))
+
+
+def _fk_parity(bullet: tuple[int, int, Panda], n: int) -> None:
+    cid, body, robot = bullet
+    q = robot.random_configurations(n, seed=11)
+    poses = robot.fk(q)
+    assert poses.shape == (n, robot.num_links, 4, 4)
+    pos_err = ang_err = 0.0
+    for k in range(n):
+        _set(cid, body, q[k], robot.finger_opening)
+        for link in range(robot.num_links - 1):  # PyBullet link i is our link i + 1
+            st = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=cid)
+            rot = np.array(p.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+            m = poses[k, link + 1]
+            pos_err = max(pos_err, float(np.abs(m[:3, 3] - np.array(st[4])).max()))
+            ang_err = max(ang_err, _rotation_angle(rot, m[:3, :3]))
+    print(f"FK parity on {n} configurations: {pos_err:.2e} m, {ang_err:.2e} rad")
+    assert pos_err <= 1e-5
+    assert ang_err <= 1e-5
+
+
+def test_fk_matches_pybullet(bullet: tuple[int, int, Panda]) -> None:
+    _fk_parity(bullet, 1000)
+
+
+@pytest.mark.slow
+def test_fk_matches_pybullet_large(bullet: tuple[int, int, Panda]) -> None:
+    _fk_parity(bullet, 5000)
+
+
+def test_fk_with_base_offset_and_ee(bullet: tuple[int, int, Panda]) -> None:
+    _, _, robot = bullet
+    moved = Panda(base_position=(-0.6, 0.2, 0.1))
+    q = robot.random_configurations(50, seed=3)
+    a, b = robot.fk(q), moved.fk(q)
+    np.testing.assert_allclose(b[..., :3, :3], a[..., :3, :3], atol=1e-12)
+    np.testing.assert_allclose(
+        b[..., :3, 3] - a[..., :3, 3], np.tile([-0.6, 0.2, 0.1], (50, 13, 1)), atol=1e-12
+    )
+    ee = robot.ee(q)
+    np.testing.assert_allclose(ee, a[:, robot.link_index("panda_grasptarget"), :3, 3], atol=1e-12)
+
+
+def _random_scene(rng: np.random.Generator) -> list[Box]:
+    boxes = []
+    for _ in range(int(rng.integers(1, 4))):
+        r, th = rng.uniform(0.25, 0.75), rng.uniform(-np.pi, np.pi)
+        center = (r * np.cos(th), r * np.sin(th), rng.uniform(0.05, 1.0))
+        quat = rng.normal(size=4)
+        boxes.append(Box(center, rng.uniform(0.02, 0.4, 3), quat))
+    return boxes
+
+
+def _collision_parity(bullet: tuple[int, int, Panda], scenes: int, configs: int) -> None:
+    cid, body, robot = bullet
+    floor_shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.5], physicsClientId=cid)
+    floor = p.createMultiBody(0, floor_shape, basePosition=[0, 0, -0.5], physicsClientId=cid)
+    rng = np.random.default_rng(2024)
+    misses = false_pos = pb_free = pb_hits = 0
+    try:
+        for s in range(scenes):
+            boxes = _random_scene(rng)
+            bodies = []
+            for b in boxes:
+                shape = p.createCollisionShape(
+                    p.GEOM_BOX, halfExtents=list(b.half_size), physicsClientId=cid
+                )
+                bodies.append(
+                    p.createMultiBody(
+                        0,
+                        shape,
+                        basePosition=b.center,
+                        baseOrientation=b.quat_xyzw,
+                        physicsClientId=cid,
+                    )
+                )
+            q = robot.random_configurations(configs, seed=100 + s)
+            ours, _ = ArmChecker(robot, boxes, floor=True, self_collision=False).check(q)
+            theirs = np.zeros(configs, dtype=bool)
+            for k in range(configs):
+                _set(cid, body, q[k], robot.finger_opening)
+                hit = any(p.getClosestPoints(body, o, 0.0, physicsClientId=cid) for o in bodies)
+                if not hit:  # the base (link -1) stands on the floor
+                    pts = p.getClosestPoints(body, floor, 0.0, physicsClientId=cid)
+                    hit = any(pt[3] != -1 for pt in pts)
+                theirs[k] = hit
+            for o in bodies:
+                p.removeBody(o, physicsClientId=cid)
+            misses += int(np.sum(theirs & ~ours))
+            false_pos += int(np.sum(~theirs & ours))
+            pb_free += int(np.sum(~theirs))
+            pb_hits += int(np.sum(theirs))
+    finally:
+        p.removeBody(floor, physicsClientId=cid)
+    rate = false_pos / max(pb_free, 1)
+    print(
+        f"collision parity, {scenes} scenes x {configs}: PyBullet contacts {pb_hits}, "
+        f"misses {misses}, false positives {false_pos} ({rate:.2%} of PyBullet-free)"
+    )
+    assert pb_hits > 0.1 * scenes * configs  # the scenes do get in the way
+    assert misses == 0
+    assert rate <= 0.10
+
+
+def test_box_collisions_match_pybullet(bullet: tuple[int, int, Panda]) -> None:
+    _collision_parity(bullet, scenes=20, configs=500)
+
+
+@pytest.mark.slow
+def test_box_collisions_match_pybullet_large(bullet: tuple[int, int, Panda]) -> None:
+    _collision_parity(bullet, scenes=100, configs=1000)
+
+
+def test_self_collisions_are_conservative(bullet: tuple[int, int, Panda]) -> None:
+    cid, body, robot = bullet
+    q = robot.random_configurations(1000, seed=5)
+    _, _, verdict = ArmChecker(robot, floor=False, self_collision=True).check_detailed(q)
+    ours = verdict == 4
+    index = {n: i - 1 for i, n in enumerate(robot.link_names)}  # PyBullet link indices
+    pairs = [(index[a], index[b]) for a, b in robot.self_collision_pairs]
+    theirs = np.zeros(len(q), dtype=bool)
+    for k in range(len(q)):
+        _set(cid, body, q[k], robot.finger_opening)
+        theirs[k] = any(
+            p.getClosestPoints(body, body, 0.0, a, b, physicsClientId=cid) for a, b in pairs
+        )
+    misses = int(np.sum(theirs & ~ours))
+    print(f"self-collision: PyBullet {theirs.mean():.1%}, ours {ours.mean():.1%}, misses {misses}")
+    assert misses == 0
