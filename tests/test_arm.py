@@ -14,7 +14,6 @@ from mace.robots import Panda, load_mesh_vertices
 from mace.scoring import ArmChecker, Box
 from mace.tasks import ReachTask, scenes
 
-
 #: The Panda's usual "ready" pose: free of the floor and of itself.
 READY = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 
