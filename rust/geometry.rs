@@ -230,6 +230,17 @@ pub fn segment_aabb_dist2(a: &Vector3<f64>, d: &Vector3<f64>, h: &Vector3<f64>, 
 /// within it: for a given axis line and radius, the segment's ends are computed exactly
 /// from the points, so the search only moves the volume, never the containment.
 pub fn fit_capsule(points: &[Vector3<f64>], pad: f64) -> Option<Capsule> {
+    fit_capsule_with(points, pad, 3, 3000)
+}
+
+/// [`fit_capsule`] with `starts` principal axes tried (1 to 3, largest spread first) and
+/// `evals` Nelder–Mead evaluations each.
+fn fit_capsule_with(
+    points: &[Vector3<f64>],
+    pad: f64,
+    starts: usize,
+    evals: usize,
+) -> Option<Capsule> {
     if points.is_empty() || points.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
         return None;
     }
@@ -242,8 +253,10 @@ pub fn fit_capsule(points: &[Vector3<f64>], pad: f64) -> Option<Capsule> {
     }
     let eig = cov.symmetric_eigen();
     let mut best: Option<(f64, Capsule)> = None;
-    // Start from each principal axis; keep the best result.
-    for k in 0..3 {
+    // Start from the principal axes, largest spread first; keep the best result.
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    for &k in order.iter().take(starts.clamp(1, 3)) {
         let axis = eig.eigenvectors.column(k).into_owned();
         let frame = Frame::new(axis);
         let r0 = points
@@ -256,7 +269,7 @@ pub fn fit_capsule(points: &[Vector3<f64>], pad: f64) -> Option<Capsule> {
         let cost = |x: &[f64; 5]| {
             capsule_for(points, &centroid, &frame, x).map_or(f64::INFINITY, |c| c.volume())
         };
-        let x = nelder_mead(&cost, x0, [0.3, 0.3, 0.3 * scale, 0.3 * scale, 0.3], 3000);
+        let x = nelder_mead(&cost, x0, [0.3, 0.3, 0.3 * scale, 0.3 * scale, 0.3], evals);
         if let Some(c) = capsule_for(points, &centroid, &frame, &x) {
             let v = c.volume();
             if best.as_ref().is_none_or(|(bv, _)| v < *bv) {
@@ -268,6 +281,141 @@ pub fn fit_capsule(points: &[Vector3<f64>], pad: f64) -> Option<Capsule> {
         c.radius += pad;
         c
     })
+}
+
+/// Capsules, `pieces` of them, whose union holds the convex hull of `points` (the shape
+/// PyBullet collides), grown by `pad`.
+///
+/// The hull (parry3d's, in f32; `pad` absorbs the rounding with 1e-6 m to spare) is cut
+/// into `pieces` slabs across the axis of its single best capsule, at the cut positions
+/// that minimise the total volume (a search over a grid of positions). Each slab's part of
+/// the hull is the convex hull of the hull vertices inside the slab and the points where
+/// hull edges cross the slab's planes, so a capsule holding those points holds that part:
+/// the union covers the whole hull. `pieces = 1` is the plain [`fit_capsule`] of the hull.
+pub fn fit_capsules(points: &[Vector3<f64>], pieces: usize, pad: f64) -> Option<Vec<Capsule>> {
+    if points.is_empty() || pieces == 0 || points.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    let pts32: Vec<parry3d::math::Point<f32>> = points
+        .iter()
+        .map(|p| parry3d::math::Point::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect();
+    let (hv, tris) = if points.len() >= 4 {
+        parry3d::transformation::convex_hull(&pts32)
+    } else {
+        (pts32.clone(), Vec::new())
+    };
+    let (verts, edges): (Vec<Vector3<f64>>, Vec<(usize, usize)>) = if hv.len() >= 4 {
+        let v = hv
+            .iter()
+            .map(|p| Vector3::new(p.x as f64, p.y as f64, p.z as f64))
+            .collect();
+        let mut e: Vec<(usize, usize)> = tris
+            .iter()
+            .flat_map(|t| {
+                let t = [t[0] as usize, t[1] as usize, t[2] as usize];
+                [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]
+            })
+            .map(|(a, b)| (a.min(b), a.max(b)))
+            .collect();
+        e.sort_unstable();
+        e.dedup();
+        (v, e)
+    } else {
+        // degenerate (flat or tiny) point sets: every pair is an edge
+        let n = points.len();
+        let e = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect();
+        (points.to_vec(), e)
+    };
+    let pad = pad + 1e-6;
+    let whole = fit_capsule(&verts, 0.0)?;
+    if pieces == 1 {
+        let mut c = whole;
+        c.radius += pad;
+        return Some(vec![c]);
+    }
+    let axis = whole.b - whole.a;
+    let axis = if axis.norm() > 1e-9 {
+        axis.normalize()
+    } else {
+        return Some(vec![Capsule {
+            radius: whole.radius + pad,
+            ..whole
+        }]);
+    };
+    let t: Vec<f64> = verts.iter().map(|v| v.dot(&axis)).collect();
+    let (t0, t1) = t
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+            (lo.min(x), hi.max(x))
+        });
+    let slab = |lo: f64, hi: f64, quick: bool| -> Option<Capsule> {
+        let mut p: Vec<Vector3<f64>> = verts
+            .iter()
+            .zip(&t)
+            .filter(|(_, &x)| x >= lo && x <= hi)
+            .map(|(v, _)| *v)
+            .collect();
+        for &(i, j) in &edges {
+            for plane in [lo, hi] {
+                let (ti, tj) = (t[i], t[j]);
+                if (ti - plane) * (tj - plane) < 0.0 {
+                    let s = (plane - ti) / (tj - ti);
+                    p.push(verts[i] + (verts[j] - verts[i]) * s);
+                }
+            }
+        }
+        fit_capsule_with(
+            &p,
+            0.0,
+            if quick { 1 } else { 3 },
+            if quick { 400 } else { 3000 },
+        )
+    };
+    // cut positions: equal fractions refined over a grid, one cut at a time
+    let mut cuts: Vec<f64> = (1..pieces).map(|k| k as f64 / pieces as f64).collect();
+    let total = |cuts: &[f64], quick: bool| -> Option<(f64, Vec<Capsule>)> {
+        let mut bounds = vec![t0];
+        bounds.extend(cuts.iter().map(|c| t0 + c * (t1 - t0)));
+        bounds.push(t1);
+        let mut caps = Vec::with_capacity(pieces);
+        for w in bounds.windows(2) {
+            caps.push(slab(w[0], w[1], quick)?);
+        }
+        Some((caps.iter().map(|c| c.volume()).sum(), caps))
+    };
+    let mut best = total(&cuts, true)?;
+    for _round in 0..2 {
+        for k in 0..cuts.len() {
+            let lo = if k == 0 { 0.05 } else { cuts[k - 1] + 0.05 };
+            let hi = if k + 1 == cuts.len() {
+                0.95
+            } else {
+                cuts[k + 1] - 0.05
+            };
+            for g in 0..=16 {
+                let mut trial = cuts.clone();
+                trial[k] = lo + (hi - lo) * g as f64 / 16.0;
+                if let Some(r) = total(&trial, true) {
+                    if r.0 < best.0 {
+                        best = r;
+                        cuts = trial;
+                    }
+                }
+            }
+        }
+    }
+    let (_, caps) = total(&cuts, false)?;
+    Some(
+        caps.into_iter()
+            .map(|mut c| {
+                c.radius += pad;
+                c
+            })
+            .collect(),
+    )
 }
 
 /// An orthonormal frame `(u, v, w)` with `w` the capsule's nominal axis.
@@ -554,6 +702,39 @@ mod tests {
         let c = fit_capsule(&blob, 0.0).unwrap();
         assert!(c.contains_all(&blob, 0.0));
         assert!(fit_capsule(&[], 0.0).is_none());
+        // pieces: the union of the slab capsules holds every point of the hull (sampled as
+        // random convex combinations of the points) and is smaller than one capsule
+        let ell: Vec<_> = (0..400)
+            .map(|i| {
+                let u = rng.v(1.0);
+                if i % 2 == 0 {
+                    Vector3::new(u.x * 0.1, u.y * 0.1, u.z * 0.6)
+                } else {
+                    Vector3::new(u.x * 0.5 + 0.2, u.y * 0.1, u.z * 0.1 + 0.3)
+                }
+            })
+            .collect();
+        let one = fit_capsules(&ell, 1, 0.0).unwrap();
+        let three = fit_capsules(&ell, 3, 0.0).unwrap();
+        assert_eq!((one.len(), three.len()), (1, 3));
+        let vol = |c: &[Capsule]| c.iter().map(|c| c.volume()).sum::<f64>();
+        assert!(vol(&three) < vol(&one), "{} vs {}", vol(&three), vol(&one));
+        for _ in 0..20000 {
+            let k = 2 + (rng.next() * 3.0) as usize; // segments, triangles, tetrahedra
+            let idx: Vec<usize> = (0..k)
+                .map(|_| (rng.next() * ell.len() as f64) as usize)
+                .collect();
+            let w: Vec<f64> = (0..k).map(|_| rng.next()).collect();
+            let sum: f64 = w.iter().sum();
+            let p = idx
+                .iter()
+                .zip(&w)
+                .fold(Vector3::zeros(), |s, (&i, &wi)| s + ell[i] * (wi / sum));
+            assert!(
+                three.iter().any(|c| c.contains_all(&[p], 1e-9)),
+                "{p:?} outside"
+            );
+        }
         let one = fit_capsule(&[Vector3::new(1.0, 1.0, 1.0)], 0.0).unwrap();
         assert!(one.radius < 1e-9 && (one.a - Vector3::new(1.0, 1.0, 1.0)).norm() < 1e-9);
     }

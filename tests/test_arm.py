@@ -67,6 +67,26 @@ def test_capsules_contain_every_mesh_vertex(panda: Panda) -> None:
         assert dist.max() <= r - mace.robots.HULL_MARGIN + 1e-9
 
 
+def test_capsule_pieces_cover_the_link() -> None:
+    robot = Panda(capsule_pieces={"panda_link5": 3})
+    caps = robot.capsules
+    five = robot.link_index("panda_link5")
+    assert len(caps.link) == 13 and int(np.sum(caps.link == five)) == 3
+    v = robot.link_vertices("panda_link5")
+    assert v is not None
+    inside = np.zeros(len(v), dtype=bool)
+    for a, b, r in zip(
+        caps.a[caps.link == five],
+        caps.b[caps.link == five],
+        caps.radius[caps.link == five],
+        strict=True,
+    ):
+        d = b - a
+        t = np.clip((v - a) @ d / max(d @ d, 1e-30), 0, 1)
+        inside |= np.linalg.norm(a + t[:, None] * d - v, axis=1) <= r
+    assert inside.all()
+
+
 def test_self_collision_pairs_skip_adjacent_and_rigid_links(panda: Panda) -> None:
     pairs = {frozenset(p) for p in panda.self_collision_pairs}
     assert frozenset(("panda_link0", "panda_link1")) not in pairs
@@ -222,7 +242,9 @@ def test_core_refuses_bad_arrays(panda: Panda) -> None:
     with pytest.raises(mace.InputError, match="q"):
         panda._chain.fk(np.zeros((3, 5)))
     with pytest.raises(mace.InputError, match="points"):
-        _core.fit_capsule(np.zeros((0, 3)), 0.0)
+        _core.fit_capsules(np.zeros((0, 3)), 1, 0.0)
+    with pytest.raises(mace.InputError, match="pieces"):
+        _core.fit_capsules(np.zeros((4, 3)), 0, 0.0)
 
 
 def test_rust_panic_becomes_runtime_error() -> None:

@@ -12,7 +12,7 @@ __all__ = [
     "__version__",
     "_panic_for_tests",
     "chamfer_k",
-    "fit_capsule",
+    "fit_capsules",
     "knn",
     "num_threads",
     "simd_level",
@@ -95,7 +95,7 @@ class ArmCollisionChecker:
         self, q: npt.NDArray[np.float64]
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
 
-def fit_capsule(
-    points: npt.NDArray[np.float64], pad: float
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]: ...
+def fit_capsules(
+    points: npt.NDArray[np.float64], pieces: int, pad: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
 def _panic_for_tests() -> None: ...

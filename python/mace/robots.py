@@ -167,6 +167,8 @@ class UrdfRobot:
         held: joint name → value for moving joints held in place (not part of ``q``).
         ee_link: name of the link whose origin is the end effector.
         adjacent_exclusions: extra link-name pairs never tested for self-collision.
+        capsule_pieces: link name → number of capsules to cover it with (default 1); the
+            hull is cut into that many slabs across its axis, one capsule per slab.
 
     Attributes:
         link_names: every link, in PyBullet's order (root first, then URDF joint order).
@@ -181,8 +183,10 @@ class UrdfRobot:
         held: dict[str, float] | None = None,
         ee_link: str | None = None,
         adjacent_exclusions: Sequence[tuple[str, str]] = (),
+        capsule_pieces: dict[str, int] | None = None,
     ) -> None:
         self.urdf_path = Path(urdf)
+        self.capsule_pieces: dict[str, int] = dict(capsule_pieces or {})
         base = np.asarray(base_position, dtype=np.float64)
         if base.shape != (3,) or not np.all(np.isfinite(base)):
             raise InputError(f"base_position: expected 3 finite numbers, got {base_position!r}")
@@ -398,8 +402,10 @@ class UrdfRobot:
 
     @property
     def capsules(self) -> Capsules:
-        """One fitted capsule per link with collision geometry (cached per URDF file)."""
-        link, a, b, r = _fit_capsules(str(self.urdf_path.resolve()), self.link_names, self)
+        """Fitted capsules of every link with collision geometry (cached per URDF file):
+        one per link, or ``capsule_pieces[link]`` whose union holds the link's hull."""
+        key = f"{self.urdf_path.resolve()}|{sorted(self.capsule_pieces.items())}"
+        link, a, b, r = _fit_capsules(key, self.link_names, self)
         return Capsules(link=link, a=a, b=b, radius=r)
 
     @property
@@ -452,16 +458,19 @@ def _fit_capsules(
             v = robot.link_vertices(name)
             if v is None:
                 continue
-            a, b, r = _core.fit_capsule(np.ascontiguousarray(v, dtype=np.float64), HULL_MARGIN)
-            links.append(i)
+            pieces = robot.capsule_pieces.get(name, 1)
+            a, b, r = _core.fit_capsules(
+                np.ascontiguousarray(v, dtype=np.float64), pieces, HULL_MARGIN
+            )
+            links.extend([i] * len(r))
             a_s.append(a)
             b_s.append(b)
             r_s.append(r)
         out = (
             np.array(links, dtype=np.int64),
-            np.array(a_s, dtype=np.float64).reshape(-1, 3),
-            np.array(b_s, dtype=np.float64).reshape(-1, 3),
-            np.array(r_s, dtype=np.float64),
+            np.concatenate(a_s).reshape(-1, 3),
+            np.concatenate(b_s).reshape(-1, 3),
+            np.concatenate(r_s),
         )
         for arr in out:
             arr.setflags(write=False)
@@ -486,18 +495,26 @@ class Panda(UrdfRobot):
     ``panda_leftfinger``, ``panda_rightfinger``, ``panda_grasptarget``. The end effector is
     ``panda_grasptarget`` (10.5 cm beyond the hand flange, between the fingertips).
 
-    Self-collision: besides adjacent links, the pairs (link5, link7-body) are not tested —
-    with link7, the hand and the fingers rigidly attached, the capsule of link5's long
-    forearm section overlaps the wrist flange's capsule for most wrist angles though the
-    meshes never touch. See :attr:`self_collision_pairs` for the full list.
+    Self-collision: every pair of links is tested except links rigidly attached to each
+    other (link7, link8, the hand and the fingers are one body) and links of adjacent bodies
+    — no further Panda-specific exclusions (39 link pairs; :attr:`self_collision_pairs`).
+    The capsules are conservative: on uniform random configurations PyBullet's convex hulls
+    self-collide in about 17% of them, the capsules in about 43% (never fewer), most of the
+    surplus being the wrist (link5 against link7 / the hand) at small joint-6 angles.
+    ``capsule_pieces={"panda_link5": 2, ...}`` covers links with several capsules (tighter,
+    slower to fit and to check; with 2 per link, 37%).
 
     Args:
         base_position: world position of ``panda_link0`` (no rotation).
         finger_opening: the value both finger joints are held at (0 … 0.04 m; 0.04 = open).
+        capsule_pieces: link name → number of capsules covering it (default: one each).
     """
 
     def __init__(
-        self, base_position: Sequence[float] = (0.0, 0.0, 0.0), finger_opening: float = 0.04
+        self,
+        base_position: Sequence[float] = (0.0, 0.0, 0.0),
+        finger_opening: float = 0.04,
+        capsule_pieces: dict[str, int] | None = None,
     ) -> None:
         if not (isinstance(finger_opening, (int, float)) and 0.0 <= finger_opening <= 0.04):
             raise InputError(
@@ -509,6 +526,7 @@ class Panda(UrdfRobot):
             held={"panda_finger_joint1": finger_opening, "panda_finger_joint2": finger_opening},
             ee_link="panda_grasptarget",
             adjacent_exclusions=_PANDA_EXCLUSIONS,
+            capsule_pieces=capsule_pieces if capsule_pieces is not None else _PANDA_PIECES,
         )
         self.finger_opening = float(finger_opening)
 
@@ -518,3 +536,6 @@ class Panda(UrdfRobot):
 
 #: Non-adjacent Panda link pairs not tested for self-collision (see :class:`Panda`).
 _PANDA_EXCLUSIONS: tuple[tuple[str, str], ...] = ()
+
+#: Capsules per Panda link (see :class:`Panda`): one each by default.
+_PANDA_PIECES: dict[str, int] = {}

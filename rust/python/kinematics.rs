@@ -4,10 +4,10 @@
 
 use super::{detached, input_error, InputError};
 use crate::arm::{Checker, LinkCapsule, Scene, Verdict};
-use crate::geometry::{fit_capsule as core_fit_capsule, Capsule, Obb};
+use crate::geometry::{fit_capsules as core_fit_capsules, Capsule, Obb};
 use crate::kinematics::{Chain, JointKind, LinkSpec, Source};
 use nalgebra::Vector3;
-use numpy::ndarray::{Array1, Array2, Array4};
+use numpy::ndarray::{Array2, Array4};
 use numpy::{
     Element, IntoPyArray, PyArray1, PyArray2, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
     PyUntypedArrayMethods,
@@ -167,20 +167,30 @@ impl KinematicChain {
     }
 }
 
-/// `(a, b, radius)` of a capsule.
-type CapsuleOut<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64);
+/// `(a (k, 3), b (k, 3), radius (k,))` of `k` capsules.
+type CapsulesOut<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+);
 
-/// The smallest capsule holding every point of `points` `(N, 3)`, grown by `pad`:
-/// returns `(a, b, radius)`.
+/// `pieces` capsules whose union holds the convex hull of `points` `(N, 3)`, each grown by
+/// `pad`: returns `(a (pieces, 3), b (pieces, 3), radius (pieces,))`.
 #[pyfunction]
-fn fit_capsule<'py>(
+fn fit_capsules<'py>(
     py: Python<'py>,
     points: PyReadonlyArray2<'py, f64>,
+    pieces: usize,
     pad: f64,
-) -> PyResult<CapsuleOut<'py>> {
+) -> PyResult<CapsulesOut<'py>> {
     if !(pad >= 0.0 && pad.is_finite()) {
         return Err(InputError::new_err(format!(
             "pad: must be finite and ≥ 0, got {pad}"
+        )));
+    }
+    if !(1..=8).contains(&pieces) {
+        return Err(InputError::new_err(format!(
+            "pieces: expected 1 to 8, got {pieces}"
         )));
     }
     let p = rows("points", &points, None, 3)?;
@@ -188,10 +198,24 @@ fn fit_capsule<'py>(
         .chunks(3)
         .map(|c| Vector3::new(c[0], c[1], c[2]))
         .collect();
-    let cap = detached(py, || core_fit_capsule(&pts, pad))?
+    let caps = detached(py, || core_fit_capsules(&pts, pieces, pad))?
         .ok_or_else(|| InputError::new_err("points: expected at least one point, all finite"))?;
-    let v = |x: Vector3<f64>| Array1::from(vec![x.x, x.y, x.z]).into_pyarray(py);
-    Ok((v(cap.a), v(cap.b), cap.radius))
+    capsule_arrays(py, &caps)
+}
+
+fn capsule_arrays<'py>(py: Python<'py>, caps: &[Capsule]) -> PyResult<CapsulesOut<'py>> {
+    let c = caps.len();
+    let flat = |f: &dyn Fn(&Capsule) -> Vector3<f64>| {
+        let v: Vec<f64> = caps
+            .iter()
+            .flat_map(|k| f(k).iter().copied().collect::<Vec<_>>())
+            .collect();
+        Array2::from_shape_vec((c, 3), v)
+    };
+    let a = flat(&|k| k.a).map_err(internal)?;
+    let b = flat(&|k| k.b).map_err(internal)?;
+    let r: Vec<f64> = caps.iter().map(|k| k.radius).collect();
+    Ok((a.into_pyarray(py), b.into_pyarray(py), r.into_pyarray(py)))
 }
 
 /// Batched collision checker of an arm against boxes, a floor and itself (see
@@ -336,11 +360,7 @@ impl ArmCollisionChecker {
         &self,
         py: Python<'py>,
         q: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray1<f64>>,
-    )> {
+    ) -> PyResult<CapsulesOut<'py>> {
         let qs = slice("q", &q)?;
         let caps = self.checker.world_capsules(qs).map_err(input_error)?;
         let c = caps.len();
@@ -369,6 +389,6 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add_class::<KinematicChain>()?;
     m.add_class::<ArmCollisionChecker>()?;
-    m.add_function(wrap_pyfunction!(fit_capsule, m)?)?;
+    m.add_function(wrap_pyfunction!(fit_capsules, m)?)?;
     Ok(())
 }
