@@ -1,0 +1,259 @@
+"""The autoregressive inverse-kinematics prior of the paper (appendix B).
+
+``p(q | target) = Π_i p(q_i | target, q_1 … q_{i-1})``: every joint has its own MLP (5 hidden
+layers of 200 units, LeakyReLU) that maps the target and the joints before it to a
+2-component Gaussian mixture over that joint. The log-likelihood is exact, so MACE tunes
+all the weights.
+
+Joints are modelled in normalised coordinates ``u = 2 (q − lower) / (upper − lower) − 1``
+(the joint limits map to ±1); :meth:`AutoregressiveIK.log_prob` is the density of ``q``
+itself (the constant Jacobian of the map included). Samples are not clipped to the limits:
+a sample outside them is what the model says, and the arm checker marks it invalid.
+
+A model is conditioned on one target at a time — :meth:`AutoregressiveIK.set_target` — so
+that it satisfies the :class:`mace.Model` protocol (``sample(n)``, ``log_prob(x)``,
+``tunable_parameters()``); ``sample`` and ``log_prob`` also take an explicit per-sample
+``target`` for training.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from mace.errors import InputError
+
+if TYPE_CHECKING:
+    from mace.robots import UrdfRobot
+
+__all__ = ["AutoregressiveIK", "ik_training_data"]
+
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+_LOG_STD_MIN, _LOG_STD_MAX = -7.0, 2.0
+
+
+def _mlp(inputs: int, hidden: int, layers: int, outputs: int) -> nn.Sequential:
+    mods: list[nn.Module] = []
+    width = inputs
+    for _ in range(layers):
+        mods += [nn.Linear(width, hidden), nn.LeakyReLU()]
+        width = hidden
+    mods.append(nn.Linear(width, outputs))
+    return nn.Sequential(*mods)
+
+
+class AutoregressiveIK(nn.Module):
+    """Autoregressive Gaussian-mixture model of joint configurations given an ee target.
+
+    Args:
+        lower, upper: joint limits ``(dof,)`` (define the normalisation; finite).
+        cond_dim: size of the condition (3: an end-effector position).
+        components: mixture components per joint (the paper: 2).
+        hidden, layers: MLP width and number of hidden layers (the paper: 200, 5).
+        cond_center, cond_scale: the condition is fed as ``(target − center) / scale``
+            (e.g. the robot's base position and its reach).
+    """
+
+    lower: Tensor
+    upper: Tensor
+    cond_center: Tensor
+    cond_scale: Tensor
+    target: Tensor
+
+    def __init__(
+        self,
+        lower: Sequence[float] | np.ndarray | Tensor,
+        upper: Sequence[float] | np.ndarray | Tensor,
+        cond_dim: int = 3,
+        components: int = 2,
+        hidden: int = 200,
+        layers: int = 5,
+        cond_center: Sequence[float] | np.ndarray | Tensor | None = None,
+        cond_scale: float = 1.0,
+    ) -> None:
+        super().__init__()
+        lo = torch.as_tensor(np.asarray(lower, dtype=np.float64), dtype=torch.float32)
+        hi = torch.as_tensor(np.asarray(upper, dtype=np.float64), dtype=torch.float32)
+        if lo.ndim != 1 or lo.shape != hi.shape or lo.numel() == 0:
+            raise InputError("upper: lower and upper must be 1-D of the same length")
+        if not bool(torch.isfinite(lo).all() & torch.isfinite(hi).all() & (hi > lo).all()):
+            raise InputError("upper: joint limits must be finite with upper > lower")
+        for name, v in (("cond_dim", cond_dim), ("components", components), ("hidden", hidden)):
+            if not isinstance(v, int) or v < 1:
+                raise InputError(f"{name}: expected a positive integer, got {v!r}")
+        if not isinstance(layers, int) or layers < 0:
+            raise InputError(f"layers: expected an integer ≥ 0, got {layers!r}")
+        if not (math.isfinite(cond_scale) and cond_scale > 0):
+            raise InputError(f"cond_scale: expected a positive number, got {cond_scale!r}")
+        center = (
+            torch.zeros(cond_dim)
+            if cond_center is None
+            else torch.as_tensor(np.asarray(cond_center, dtype=np.float64), dtype=torch.float32)
+        )
+        if center.shape != (cond_dim,):
+            raise InputError(
+                f"cond_center: expected shape ({cond_dim},), got {tuple(center.shape)}"
+            )
+        self.dof = int(lo.numel())
+        self.cond_dim = cond_dim
+        self.components = components
+        self.register_buffer("lower", lo)
+        self.register_buffer("upper", hi)
+        self.register_buffer("cond_center", center)
+        self.register_buffer("cond_scale", torch.tensor(float(cond_scale)))
+        self.register_buffer("target", torch.zeros(cond_dim))
+        self.nets = nn.ModuleList(
+            _mlp(cond_dim + i, hidden, layers, 3 * components) for i in range(self.dof)
+        )
+
+    @classmethod
+    def for_robot(cls, robot: UrdfRobot, reach: float = 1.0, **kwargs: Any) -> AutoregressiveIK:
+        """A model over ``robot``'s joints, the condition centred on its base."""
+        return cls(
+            robot.lower, robot.upper, cond_center=robot.base_position, cond_scale=reach, **kwargs
+        )
+
+    # ------------------------------------------------------------ conditioning
+
+    def set_target(self, target: Sequence[float] | np.ndarray | Tensor) -> AutoregressiveIK:
+        """Condition ``sample(n)`` / ``log_prob(x)`` on ``target`` ``(cond_dim,)``; returns self."""
+        t = torch.as_tensor(np.array(target, dtype=np.float64), dtype=torch.float32)
+        if t.shape != (self.cond_dim,) or not bool(torch.isfinite(t).all()):
+            raise InputError(f"target: expected {self.cond_dim} finite numbers, got {target!r}")
+        self.target.copy_(t.to(self.target.device))
+        return self
+
+    def _condition(self, target: Tensor | None, n: int) -> Tensor:
+        if target is None:
+            c = self.target.expand(n, self.cond_dim)
+        else:
+            c = torch.as_tensor(target, dtype=torch.float32, device=self.lower.device)
+            if c.shape == (self.cond_dim,):
+                c = c.expand(n, self.cond_dim)
+            if c.shape != (n, self.cond_dim):
+                raise InputError(
+                    f"target: expected shape ({self.cond_dim},) or ({n}, {self.cond_dim}), "
+                    f"got {tuple(c.shape)}"
+                )
+        return (c - self.cond_center) / self.cond_scale
+
+    def _mixture(self, i: int, inp: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """log-weights, means and log-stds ``(n, K)`` of joint ``i`` (normalised units)."""
+        out = self.nets[i](inp)
+        k = self.components
+        logits, mu, log_std = out[:, :k], out[:, k : 2 * k], out[:, 2 * k :]
+        log_std = log_std.clamp(_LOG_STD_MIN, _LOG_STD_MAX)
+        return torch.log_softmax(logits, dim=1), mu, log_std
+
+    def _normalise(self, q: Tensor) -> Tensor:
+        return 2 * (q - self.lower) / (self.upper - self.lower) - 1
+
+    def _log_jacobian(self) -> Tensor:
+        return torch.log(2 / (self.upper - self.lower)).sum()
+
+    # ------------------------------------------------------------ the Model protocol
+
+    def log_prob(self, x: Tensor, target: Tensor | None = None) -> Tensor:
+        """Exact ``log p(q | target)`` of configurations ``x`` ``(n, dof)`` → ``(n,)``."""
+        if not isinstance(x, Tensor) or x.ndim != 2 or x.shape[1] != self.dof:
+            shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+            raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
+        x = x.to(device=self.lower.device, dtype=torch.float32)
+        u = self._normalise(x)
+        inp = self._condition(target, x.shape[0])
+        total = torch.zeros(x.shape[0], device=x.device)
+        for i in range(self.dof):
+            logw, mu, log_std = self._mixture(i, inp)
+            z = (u[:, i : i + 1] - mu) * torch.exp(-log_std)
+            comp = logw - 0.5 * z * z - log_std - _HALF_LOG_2PI
+            total = total + torch.logsumexp(comp, dim=1)
+            inp = torch.cat([inp, u[:, i : i + 1]], dim=1)
+        return total + self._log_jacobian()
+
+    def sample(
+        self, n: int, target: Tensor | None = None, generator: torch.Generator | None = None
+    ) -> Tensor:
+        """``n`` configurations ``(n, dof)`` drawn from ``p(q | target)``."""
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise InputError(f"n: expected an integer ≥ 0, got {n!r}")
+        inp = self._condition(target, n)
+        us = []
+        for i in range(self.dof):
+            logw, mu, log_std = self._mixture(i, inp)
+            k = torch.multinomial(logw.exp(), 1, generator=generator) if n else logw[:, :1].long()
+            m = mu.gather(1, k)
+            s = log_std.gather(1, k).exp()
+            eps = torch.randn(m.shape, device=m.device, generator=generator)
+            u = m + s * eps
+            us.append(u)
+            inp = torch.cat([inp, u], dim=1)
+        u = torch.cat(us, dim=1)
+        return self.lower + (u + 1) * (self.upper - self.lower) / 2
+
+    def tunable_parameters(self) -> list[nn.Parameter]:
+        """All the weights (the model's log-likelihood is exact)."""
+        return list(self.parameters())
+
+    # ------------------------------------------------------------ training
+
+    def fit(
+        self,
+        q: Tensor | np.ndarray,
+        targets: Tensor | np.ndarray,
+        steps: int,
+        batch_size: int = 1024,
+        lr: float = 1e-3,
+        seed: int = 0,
+    ) -> list[float]:
+        """Maximum-likelihood training on pairs ``(q (N, dof), targets (N, cond_dim))``
+        with Adam; returns the loss (mean negative log-likelihood) of every step."""
+        qt = torch.as_tensor(q, dtype=torch.float32, device=self.lower.device)
+        tt = torch.as_tensor(targets, dtype=torch.float32, device=self.lower.device)
+        if qt.ndim != 2 or qt.shape[1] != self.dof:
+            raise InputError(f"q: expected shape (N, {self.dof}), got {tuple(qt.shape)}")
+        if tt.shape != (qt.shape[0], self.cond_dim):
+            raise InputError(
+                f"targets: expected shape ({qt.shape[0]}, {self.cond_dim}), got {tuple(tt.shape)}"
+            )
+        gen = torch.Generator(device="cpu").manual_seed(seed)
+        opt = torch.optim.Adam(self.parameters(), lr=lr)
+        losses = []
+        for _ in range(int(steps)):
+            idx = torch.randint(0, qt.shape[0], (min(batch_size, qt.shape[0]),), generator=gen)
+            idx = idx.to(qt.device)
+            loss = -self.log_prob(qt[idx], tt[idx]).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        return losses
+
+
+def ik_training_data(
+    robot: UrdfRobot, n: int, seed: int = 0, collision_free: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` pairs ``(q, ee(q))`` with ``q`` uniform within the joint limits and, when
+    ``collision_free``, free of self-collision and of the floor (no obstacles: the prior's
+    data). Returns float32 arrays ``(n, dof)`` and ``(n, 3)``."""
+    from mace.collision import ArmChecker
+
+    checker = ArmChecker(robot, floor=collision_free, self_collision=collision_free)
+    rng_seed = seed
+    qs, ees, have = [], [], 0
+    while have < n:
+        q = robot.random_configurations(max(2 * (n - have), 1024), seed=rng_seed)
+        rng_seed += 1_000_003
+        collides, ee = checker.check(q)
+        keep = ~collides if collision_free else np.ones(len(q), dtype=bool)
+        qs.append(q[keep])
+        ees.append(ee[keep])
+        have += int(keep.sum())
+    return (
+        np.concatenate(qs)[:n].astype(np.float32),
+        np.concatenate(ees)[:n].astype(np.float32),
+    )
