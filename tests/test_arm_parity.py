@@ -159,6 +159,46 @@ def test_box_collisions_match_pybullet_large(bullet: tuple[int, int, Panda]) -> 
     _collision_parity(bullet, scenes=100, configs=1000)
 
 
+@pytest.mark.parametrize("name", ["wall", "window", "open_box"])
+def test_paper_scenes_match_pybullet(bullet: tuple[int, int, Panda], name: str) -> None:
+    from mace.tasks import scenes
+
+    cid, _, _ = bullet
+    scene = getattr(scenes, name)()
+    robot = scene.robot
+    body = p.loadURDF(
+        str(robot.urdf_path),
+        basePosition=robot.base_position,
+        useFixedBase=True,
+        physicsClientId=cid,
+    )
+    bodies = []
+    for b in scene.obstacles:
+        shape = p.createCollisionShape(
+            p.GEOM_BOX, halfExtents=list(b.half_size), physicsClientId=cid
+        )
+        bodies.append(
+            p.createMultiBody(
+                0, shape, basePosition=b.center, baseOrientation=b.quat_xyzw, physicsClientId=cid
+            )
+        )
+    try:
+        q = robot.random_configurations(1000, seed=7)
+        ours, _ = ArmChecker(robot, scene.obstacles, floor=False, self_collision=False).check(q)
+        theirs = np.zeros(len(q), dtype=bool)
+        for k in range(len(q)):
+            _set(cid, body, q[k], robot.finger_opening)
+            theirs[k] = any(p.getClosestPoints(body, o, 0.0, physicsClientId=cid) for o in bodies)
+    finally:
+        for o in [*bodies, body]:
+            p.removeBody(o, physicsClientId=cid)
+    fp = np.sum(ours & ~theirs) / max(np.sum(~theirs), 1)
+    print(f"{name}: PyBullet contact {theirs.mean():.1%}, ours {ours.mean():.1%}, fp {fp:.1%}")
+    assert theirs.any()
+    assert not np.any(theirs & ~ours)
+    assert fp <= 0.10
+
+
 def test_self_collisions_are_conservative(bullet: tuple[int, int, Panda]) -> None:
     cid, body, robot = bullet
     q = robot.random_configurations(1000, seed=5)
