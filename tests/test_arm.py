@@ -55,16 +55,26 @@ def test_single_and_batched_shapes_and_torch(panda: Panda) -> None:
     assert c.shape == () and e.shape == (3,)
 
 
-def test_capsules_contain_every_mesh_vertex(panda: Panda) -> None:
-    caps = panda.capsules
-    assert len(caps.link) == 11  # every link with a collision mesh
-    for link, a, b, r in zip(caps.link, caps.a, caps.b, caps.radius, strict=True):
-        v = panda.link_vertices(panda.link_names[link])
-        assert v is not None
+def _inside(caps, link: int, v: np.ndarray, shrink: float = 0.0) -> np.ndarray:
+    """Which points ``v`` lie in the union of link ``link``'s capsules (radii − shrink)."""
+    inside = np.zeros(len(v), dtype=bool)
+    sel = caps.link == link
+    for a, b, r in zip(caps.a[sel], caps.b[sel], caps.radius[sel], strict=True):
         d = b - a
         t = np.clip((v - a) @ d / max(d @ d, 1e-30), 0, 1)
-        dist = np.linalg.norm(a + t[:, None] * d - v, axis=1)
-        assert dist.max() <= r - mace.robots.HULL_MARGIN + 1e-9
+        inside |= np.linalg.norm(a + t[:, None] * d - v, axis=1) <= r - shrink + 1e-9
+    return inside
+
+
+def test_capsules_contain_every_mesh_vertex(panda: Panda) -> None:
+    caps = panda.capsules
+    # every link with a collision mesh; link7 (a squat flange) gets two
+    assert sorted(set(caps.link.tolist())) == [0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11]
+    assert len(caps.link) == 12
+    for link in set(caps.link.tolist()):
+        v = panda.link_vertices(panda.link_names[link])
+        assert v is not None
+        assert _inside(caps, link, v, shrink=mace.robots.HULL_MARGIN).all()
 
 
 def test_capsule_pieces_cover_the_link() -> None:
@@ -72,19 +82,10 @@ def test_capsule_pieces_cover_the_link() -> None:
     caps = robot.capsules
     five = robot.link_index("panda_link5")
     assert len(caps.link) == 13 and int(np.sum(caps.link == five)) == 3
+    assert int(np.sum(caps.link == robot.link_index("panda_link7"))) == 1
     v = robot.link_vertices("panda_link5")
     assert v is not None
-    inside = np.zeros(len(v), dtype=bool)
-    for a, b, r in zip(
-        caps.a[caps.link == five],
-        caps.b[caps.link == five],
-        caps.radius[caps.link == five],
-        strict=True,
-    ):
-        d = b - a
-        t = np.clip((v - a) @ d / max(d @ d, 1e-30), 0, 1)
-        inside |= np.linalg.norm(a + t[:, None] * d - v, axis=1) <= r
-    assert inside.all()
+    assert _inside(caps, five, v).all()
 
 
 def test_self_collision_pairs_skip_adjacent_and_rigid_links(panda: Panda) -> None:

@@ -499,10 +499,11 @@ class Panda(UrdfRobot):
     other (link7, link8, the hand and the fingers are one body) and links of adjacent bodies
     — no further Panda-specific exclusions (39 link pairs; :attr:`self_collision_pairs`).
     The capsules are conservative: on uniform random configurations PyBullet's convex hulls
-    self-collide in about 17% of them, the capsules in about 43% (never fewer), most of the
+    self-collide in about 17% of them, the capsules in about 36% (never fewer), most of the
     surplus being the wrist (link5 against link7 / the hand) at small joint-6 angles.
-    ``capsule_pieces={"panda_link5": 2, ...}`` covers links with several capsules (tighter,
-    slower to fit and to check; with 2 per link, 37%).
+    Link7 (a squat flange, badly served by one capsule) is covered by two by default, which
+    brings the capsules' rate to about 36%. ``capsule_pieces={"panda_link5": 2, ...}``
+    chooses the number per link (replacing the default; tighter, slower to fit and check).
 
     Args:
         base_position: world position of ``panda_link0`` (no rotation).
@@ -538,4 +539,4 @@ class Panda(UrdfRobot):
 _PANDA_EXCLUSIONS: tuple[tuple[str, str], ...] = ()
 
 #: Capsules per Panda link (see :class:`Panda`): one each by default.
-_PANDA_PIECES: dict[str, int] = {}
+_PANDA_PIECES: dict[str, int] = {"panda_link7": 2}
