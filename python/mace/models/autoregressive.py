@@ -238,8 +238,9 @@ def ik_training_data(
     robot: UrdfRobot, n: int, seed: int = 0, collision_free: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """``n`` pairs ``(q, ee(q))`` with ``q`` uniform within the joint limits and, when
-    ``collision_free``, free of self-collision and of the floor (no obstacles: the prior's
-    data). Returns float32 arrays ``(n, dof)`` and ``(n, 3)``."""
+    ``collision_free``, free of self-collision and of the floor by mace's (conservative)
+    capsule check — no obstacles: the prior's data. Returns float32 arrays ``(n, dof)`` and
+    ``(n, 3)``."""
     from mace.collision import ArmChecker
 
     checker = ArmChecker(robot, floor=collision_free, self_collision=collision_free)
