@@ -14,9 +14,19 @@ import numpy as np
 
 from mace import _core
 from mace._arrays import _is_tensor, bool_array, clouds, float_array
+from mace.collision import ArmCheck, ArmChecker, Box
 from mace.errors import InputError
 
-__all__ = ["chamfer_k", "finger_contacts", "finger_contacts_mesh", "knn", "simd_level"]
+__all__ = [
+    "ArmCheck",
+    "ArmChecker",
+    "Box",
+    "chamfer_k",
+    "finger_contacts",
+    "finger_contacts_mesh",
+    "knn",
+    "simd_level",
+]
 
 
 def chamfer_k(

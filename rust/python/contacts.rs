@@ -151,17 +151,8 @@ fn finger_contacts_mesh<'py>(
     }
 }
 
-/// Raises a Rust panic inside `detached`, to test that it reaches Python as an exception.
-#[pyfunction]
-fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
-    detached(py, || -> () {
-        panic!("deliberate panic (mace._core._panic_for_tests)")
-    })
-}
-
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(finger_contacts, m)?)?;
     m.add_function(wrap_pyfunction!(finger_contacts_mesh, m)?)?;
-    m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     Ok(())
 }

@@ -1,7 +1,15 @@
-"""Tasks: a simulator plus a score in [0, 1] against an observation (``task.score(x)``)."""
+"""Tasks: a simulator plus a score in [0, 1] against an observation (see :class:`mace.Task`).
+
+- :class:`GraspTask` — object shape from grasping (the paper's §4.1);
+- :class:`ReachTask` — inverse kinematics around obstacles (§4.2), with the scenes of its
+  experiments in :mod:`mace.tasks.scenes`.
+"""
 
 from __future__ import annotations
 
+from mace.tasks import scenes
 from mace.tasks.grasp import GraspTask
+from mace.tasks.reach import ReachTask
+from mace.tasks.scenes import Scene
 
-__all__ = ["GraspTask"]
+__all__ = ["GraspTask", "ReachTask", "Scene", "scenes"]
