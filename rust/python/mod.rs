@@ -11,6 +11,8 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+mod contacts;
+mod kinematics;
 mod scoring;
 
 create_exception!(
@@ -39,10 +41,22 @@ pub(crate) fn detached<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -
         })
 }
 
+/// Raises a Rust panic inside `detached`: the tests check that it reaches Python as a
+/// `RuntimeError`, never as a crash.
+#[pyfunction]
+fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
+    detached(py, || -> () {
+        panic!("deliberate panic (mace._core._panic_for_tests)")
+    })
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("InputError", m.py().get_type::<InputError>())?;
+    m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     scoring::register(m)?;
+    contacts::register(m)?;
+    kinematics::register(m)?;
     Ok(())
 }

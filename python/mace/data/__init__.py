@@ -1,7 +1,20 @@
-"""Data generators: procedural point clouds and the simulators' cuts."""
+"""Data generators and loaders: procedural point clouds and meshes, the simulators' cuts,
+ShapeNet clouds."""
 
 from __future__ import annotations
 
+from mace.data.airplanes import airplane_meshes, airplanes, random_z_rotation
 from mace.data.boxes import BoxParams, Plane, box_surface, boxes, random_cut
+from mace.data.shapenet import ShapeNetClouds
 
-__all__ = ["BoxParams", "Plane", "box_surface", "boxes", "random_cut"]
+__all__ = [
+    "BoxParams",
+    "Plane",
+    "ShapeNetClouds",
+    "airplane_meshes",
+    "airplanes",
+    "box_surface",
+    "boxes",
+    "random_cut",
+    "random_z_rotation",
+]

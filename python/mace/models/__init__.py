@@ -1,6 +1,16 @@
 """Built-in tunable models (see :class:`mace.Model` for the protocol any model follows)."""
 
+from mace.models.autoregressive import AutoregressiveIK, ik_training_data
+from mace.models.cvae import ContactCVAE
 from mace.models.gaussian import Gaussian
 from mace.models.vae import LatentPriorVAE, LatentSamples, PointCloudVAE
 
-__all__ = ["Gaussian", "LatentPriorVAE", "LatentSamples", "PointCloudVAE"]
+__all__ = [
+    "AutoregressiveIK",
+    "ContactCVAE",
+    "Gaussian",
+    "LatentPriorVAE",
+    "LatentSamples",
+    "PointCloudVAE",
+    "ik_training_data",
+]

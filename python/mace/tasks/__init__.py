@@ -1,7 +1,17 @@
-"""Tasks: a simulator plus a score in [0, 1] against an observation (``task.score(x)``)."""
+"""Tasks: a simulator plus a score in [0, 1] against an observation (see :class:`mace.Task`).
+
+- :class:`CompletionTask` — point-cloud completion from a partial cloud (appendix C);
+- :class:`GraspTask` — object shape from grasping (the paper's §4.1);
+- :class:`ReachTask` — inverse kinematics around obstacles (§4.2), with the scenes of its
+  experiments in :mod:`mace.tasks.scenes`.
+"""
 
 from __future__ import annotations
 
+from mace.tasks import scenes
 from mace.tasks.completion import CompletionTask
+from mace.tasks.grasp import GraspTask
+from mace.tasks.reach import ReachTask
+from mace.tasks.scenes import Scene
 
-__all__ = ["CompletionTask"]
+__all__ = ["CompletionTask", "GraspTask", "ReachTask", "Scene", "scenes"]
