@@ -14,26 +14,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
-from collections.abc import Callable
 from functools import partial
 
 import numpy as np
 import torch
+from _timing import best_of, row
 
 import mace
 from mace import scoring
-
-
-def best_of(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    """Best wall time of ``repeat`` runs (after one warm-up) and the last result."""
-    out = fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def torch_chamfer(s: np.ndarray, t: np.ndarray, k: int, one_sided: bool, chunk: int = 16):
@@ -71,11 +59,6 @@ def torch_knn1(q: np.ndarray, r: np.ndarray, chunk: int = 16):
                 for i in range(0, len(qt), chunk)
             ]
         ).numpy()
-
-
-def row(name: str, secs: float, ref: float, err: float | None) -> str:
-    e = "" if err is None else f"{err:.1e}"
-    return f"| {name:<34} | {secs * 1e3:>9.1f} | {secs / ref:>8.1f}× | {e:>12} |"
 
 
 def main() -> None:

@@ -16,27 +16,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
-from collections.abc import Callable
 from functools import partial
 
 import numpy as np
 import torch
+from _timing import best_of, row
 
 import mace
 from mace import scoring
 from mace.tasks.grasp import DEFAULT_FINGERS
-
-
-def best_of(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    """Best wall time of ``repeat`` runs (after one warm-up) and the last result."""
-    out = fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def torch_contacts(s: np.ndarray, d: np.ndarray, radius: float):
@@ -63,11 +51,6 @@ def numpy_contacts(s: np.ndarray, d: np.ndarray, radius: float):
     return points, np.where(hit, depth, np.nan), hit
 
 
-def row(name: str, secs: float, ref: float, err: float | None) -> str:
-    e = "" if err is None else f"{err:.1e}"
-    return f"| {name:<34} | {secs * 1e3:>9.2f} | {secs / ref:>8.1f}× | {e:>12} |"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -88,7 +71,7 @@ def main() -> None:
         s = rng.uniform(-0.5, 0.5, (256, 2048, 3)).astype(dtype)
         print(f"| **256×2048, 5 fingers, r=0.04, {np.dtype(dtype).name}** | | | |")
         ref_t, ref = best_of(partial(scoring.finger_contacts, s, d, 0.04), args.repeat)
-        print(row("mace.scoring.finger_contacts", ref_t, ref_t, None))
+        print(row("mace.scoring.finger_contacts", ref_t, ref_t, None, digits=2))
         for name, fn in (
             ("torch einsum + masked min", partial(torch_contacts, s, d, 0.04)),
             ("numpy einsum + masked argmin", partial(numpy_contacts, s, d, 0.04)),
@@ -96,7 +79,7 @@ def main() -> None:
             secs, out = best_of(fn, args.repeat)
             assert (out[2] == ref[2]).all(), f"{name}: hits disagree with mace"
             err = float(np.nanmax(np.abs(out[1] - ref[1])))
-            print(row(name, secs, ref_t, err))
+            print(row(name, secs, ref_t, err, digits=2))
     from mace.data import airplane_meshes
 
     mesh = airplane_meshes(1, seed=0)[0]
@@ -104,7 +87,9 @@ def main() -> None:
     secs, _ = best_of(
         partial(scoring.finger_contacts_mesh, mesh.vertices, mesh.faces, d, 0.04), args.repeat
     )
-    print(row("mace.scoring.finger_contacts_mesh", secs, secs, None) + "  (incl. BVH build)")
+    print(
+        row("mace.scoring.finger_contacts_mesh", secs, secs, None, digits=2) + "  (incl. BVH build)"
+    )
 
 
 if __name__ == "__main__":

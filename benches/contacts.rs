@@ -7,19 +7,12 @@
 
 use _core::contacts::{finger_contacts, mesh_contacts, ContactMesh};
 use _core::knn::CloudShape;
+use _core::testing::cloud_f32;
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 
 fn cloud(seed: u64, n: usize) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    (0..n * 3)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        })
-        .collect()
+    cloud_f32(seed, n, 1.0)
 }
 
 const S: f64 = std::f64::consts::FRAC_1_SQRT_2;

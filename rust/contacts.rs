@@ -436,15 +436,9 @@ mod tests {
     }
 
     fn cloud(seed: u64, n: usize, scale: f64, offset: f64) -> Vec<f64> {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..n * 3)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * scale + offset
-            })
-            .collect()
+        let mut c = crate::testing::cloud(seed, n, scale);
+        c.iter_mut().for_each(|v| *v += offset);
+        c
     }
 
     #[test]
