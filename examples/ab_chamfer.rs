@@ -28,14 +28,7 @@ fn main() {
     let mut best = [f64::INFINITY; 2];
     let mut res = [0.0; 2];
     for _ in 0..6 {
-        for (i, prune) in if std::env::var("AB_ONLY").is_ok() {
-            vec![true]
-        } else {
-            vec![true, false]
-        }
-        .into_iter()
-        .enumerate()
-        {
+        for (i, prune) in [true, false].into_iter().enumerate() {
             let o = ChamferOptions {
                 prune,
                 ..ChamferOptions::new(5, one_sided)
