@@ -39,5 +39,5 @@ def test_completion_demo_cli_runs_and_writes_figures(tmp_path, capsys):
 
 def test_completion_demo_raises_the_mean_score(tmp_path):
     r = demos.completion(seed=1, out=tmp_path, steps=512, progress=False)
-    # measured: 0.115 -> 0.184 (seed 1, 512 of the 4000 steps)
+    # measured: 0.104 -> 0.222 (seed 1, 512 of the 4000 steps)
     assert r["table"]["posterior"]["mean score"] > 1.3 * r["table"]["prior"]["mean score"]

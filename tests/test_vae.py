@@ -18,10 +18,11 @@ from mace.models.vae import chamfer_distance
 from mace.training import TrainConfig, train_vae
 
 #: Mean reconstruction Chamfer (k = 1, squared distances summed over both clouds' 2048 points)
-#: of the shipped prior, measured after training: 6.74 on the 256 held-out boxes of the
-#: training run, 5.84 on the 32 unseen boxes of test_shipped_prior_reconstructs_boxes (a wrong
-#: box of the same generator: ~60). The threshold leaves ~30% slack.
-SHIPPED_RECON_THRESHOLD = 7.5
+#: of the shipped prior (6200 iterations), measured after training: 2.68 on the 256 held-out
+#: boxes of the training run, 2.20 on the 32 unseen boxes of
+#: test_shipped_prior_reconstructs_boxes (a wrong box of the same generator: ~60). The
+#: threshold leaves ~35% slack.
+SHIPPED_RECON_THRESHOLD = 3.0
 
 TINY = dict(encoder_channels=(16, 32), encoder_hidden=32, decoder_channels=(32, 64))
 
