@@ -6,9 +6,6 @@ fingers); the mesh contacts are checked against dense surface samples of the sam
 
 from __future__ import annotations
 
-import threading
-import time
-
 import numpy as np
 import pytest
 import torch
@@ -185,28 +182,12 @@ def test_a_rust_panic_is_a_python_exception_not_a_crash():
     assert hit.all()
 
 
-def test_finger_contacts_releases_the_gil():
+def test_finger_contacts_releases_the_gil(ticks_during):
     rng = np.random.default_rng(11)
     s = rng.standard_normal((2048, 2048, 3)).astype(np.float32)
     dirs = rng.standard_normal((32, 3))
-    ticks = []
-    done = threading.Event()
-
-    def ticker():
-        while not done.is_set():
-            ticks.append(time.perf_counter())
-            time.sleep(0.001)
-
-    th = threading.Thread(target=ticker)
-    th.start()
-    time.sleep(0.01)
-    t0 = time.perf_counter()
-    finger_contacts(s, dirs, 0.05)
-    t1 = time.perf_counter()
-    done.set()
-    th.join()
-    during = [x for x in ticks if t0 < x < t1]
-    assert len(during) >= 2 or (t1 - t0) < 0.005
+    during, secs = ticks_during(lambda: finger_contacts(s, dirs, 0.05))
+    assert during >= 2 or secs < 0.005
 
 
 # ---------------------------------------------------------------------------------------

@@ -6,9 +6,6 @@ distances, ``topk``), cross-checked against scipy's cKDTree.
 
 from __future__ import annotations
 
-import threading
-import time
-
 import numpy as np
 import pytest
 import torch
@@ -248,30 +245,14 @@ def test_empty_batch_gives_empty_result():
     assert out.shape == (0,)
 
 
-def test_scoring_releases_the_gil():
+def test_scoring_releases_the_gil(ticks_during):
     """A Python thread keeps running while a long chamfer_k call is in flight."""
     rng = np.random.default_rng(11)
     s = clouds(rng, 64, 2048)
     t = clouds(rng, 1, 2048)[0]
-    ticks = []
-    done = threading.Event()
-
-    def ticker():
-        while not done.is_set():
-            ticks.append(time.perf_counter())
-            time.sleep(0.001)
-
-    th = threading.Thread(target=ticker)
-    th.start()
-    time.sleep(0.01)
-    t0 = time.perf_counter()
-    chamfer_k(s, t, k=5)
-    t1 = time.perf_counter()
-    done.set()
-    th.join()
-    during = [x for x in ticks if t0 < x < t1]
+    during, secs = ticks_during(lambda: chamfer_k(s, t, k=5))
     # With the GIL held the ticker could not run at all during the call.
-    assert len(during) >= 2 or (t1 - t0) < 0.005
+    assert during >= 2 or secs < 0.005
 
 
 def test_version_and_simd_level():

@@ -363,18 +363,7 @@ impl ArmCollisionChecker {
     ) -> PyResult<CapsulesOut<'py>> {
         let qs = slice("q", &q)?;
         let caps = self.checker.world_capsules(qs).map_err(input_error)?;
-        let c = caps.len();
-        let flat = |f: &dyn Fn(&Capsule) -> Vector3<f64>| {
-            let v: Vec<f64> = caps
-                .iter()
-                .flat_map(|k| f(k).iter().copied().collect::<Vec<_>>())
-                .collect();
-            Array2::from_shape_vec((c, 3), v)
-        };
-        let a = flat(&|k| k.a).map_err(internal)?;
-        let b = flat(&|k| k.b).map_err(internal)?;
-        let r: Vec<f64> = caps.iter().map(|k| k.radius).collect();
-        Ok((a.into_pyarray(py), b.into_pyarray(py), r.into_pyarray(py)))
+        capsule_arrays(py, &caps)
     }
 }
 

@@ -1,0 +1,39 @@
+"""Shared test helpers."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import pytest
+
+
+def _ticks_during(call: Callable[[], object]) -> tuple[int, float]:
+    """Run ``call`` while a Python thread ticks every millisecond.
+
+    Returns how many ticks happened during the call and how long it took: with the GIL
+    held for the whole call the ticker cannot run at all.
+    """
+    ticks: list[float] = []
+    done = threading.Event()
+
+    def ticker() -> None:
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=ticker)
+    th.start()
+    time.sleep(0.01)
+    t0 = time.perf_counter()
+    call()
+    t1 = time.perf_counter()
+    done.set()
+    th.join()
+    return sum(t0 < x < t1 for x in ticks), t1 - t0
+
+
+@pytest.fixture
+def ticks_during() -> Callable[[Callable[[], object]], tuple[int, float]]:
+    return _ticks_during
