@@ -124,8 +124,17 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run a whole inference on a shipped prior")
     demo_sub = demo.add_subparsers(dest="domain", required=True)
     _add_demo_completion(demo_sub)
-    sub.add_parser("eval", help="evaluate against the baselines")
+    ev = sub.add_parser("eval", help="evaluate against the baselines")
+    eval_sub = ev.add_subparsers(dest="domain", required=True)
+    # Each domain module adds its own `train`, `eval` and `demo` subcommands.
+    for register in _domain_commands():
+        register(train_sub, eval_sub, demo_sub)
     return parser
+
+
+def _domain_commands() -> list:
+    """``register(train_sub, eval_sub, demo_sub)`` functions of the domains' CLI modules."""
+    return []
 
 
 def main(argv: Sequence[str] | None = None) -> int:
