@@ -21,6 +21,7 @@ use nalgebra::{Point3, Vector3};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Points per vector step of the cloud kernel.
 const LANES: usize = 16;
@@ -101,10 +102,24 @@ pub fn finger_contacts<T: Real>(
     directions: &[f64],
     radius: f64,
 ) -> Result<Contacts<T>> {
+    finger_contacts_with(samples, shape, directions, radius, true)
+}
+
+/// [`finger_contacts`] with the kernel's fingers-per-pass choice exposed for A/B timing
+/// (`examples/ab_contacts.rs`): `fused` tests up to [`MAX_FUSED`] fingers against each
+/// chunk of points while it is in registers, otherwise one pass over the cloud per finger.
+/// Both give identical results.
+#[doc(hidden)]
+pub fn finger_contacts_with<T: Real>(
+    samples: &[T],
+    shape: CloudShape,
+    directions: &[f64],
+    radius: f64,
+    fused: bool,
+) -> Result<Contacts<T>> {
     shape.check("samples", samples)?;
     let dirs = unit_directions(directions)?;
     let radius = check_radius(radius)?;
-    check_finite("samples", samples, shape.points)?;
     let f = dirs.len();
     let dirs_t: Vec<[T; 3]> = dirs
         .iter()
@@ -113,16 +128,23 @@ pub fn finger_contacts<T: Real>(
     let r2 = T::from_f64(radius * radius);
     let simd = simd_level();
     let mut index = vec![None; shape.batch * f];
+    // The finiteness check rides along with the transposition into SoA form; only when it
+    // fails is the input scanned again, to name the first bad value.
+    let non_finite = AtomicBool::new(false);
     index
         .par_chunks_mut(f)
         .zip(samples.par_chunks(shape.points * 3))
         .for_each_init(
             || Soa::new(shape.points),
             |soa, (out, cloud)| {
-                soa.fill(cloud);
-                cloud_mv::run(simd, soa, &dirs_t, r2, out);
+                if !cloud_mv::run(simd, soa, cloud, &dirs_t, r2, fused, out) {
+                    non_finite.store(true, Ordering::Relaxed);
+                }
             },
         );
+    if non_finite.load(Ordering::Relaxed) {
+        check_finite("samples", samples, shape.points)?;
+    }
     let nan = T::from_f64(f64::NAN);
     let mut points = vec![nan; shape.batch * f * 3];
     let mut depth = vec![nan; shape.batch * f];
@@ -166,47 +188,93 @@ impl<T: Real> Soa<T> {
         }
     }
 
-    fn fill(&mut self, cloud: &[T]) {
-        for (i, p) in cloud.chunks_exact(3).enumerate() {
-            self.x[i] = p[0];
-            self.y[i] = p[1];
-            self.z[i] = p[2];
+    /// Copy `cloud` in; false if it holds a NaN or an infinity. (Plain loops, so that the
+    /// vectoriser turns the stride-3 reads into shuffles at the caller's SIMD level.)
+    #[inline(always)]
+    fn fill(&mut self, cloud: &[T]) -> bool {
+        let n = cloud.len() / 3;
+        let (x, y, z) = (&mut self.x[..n], &mut self.y[..n], &mut self.z[..n]);
+        let cloud = &cloud[..3 * n];
+        for i in 0..n {
+            x[i] = cloud[3 * i];
+            y[i] = cloud[3 * i + 1];
+            z[i] = cloud[3 * i + 2];
         }
+        cloud.iter().fold(true, |a, v| a & v.is_finite())
     }
 }
 
+/// Fingers tested together per pass over a cloud (their running minima stay in registers).
+pub const MAX_FUSED: usize = 6;
+
 /// The cloud kernel: per finger, each of `LANES` lanes keeps its best (smallest depth,
-/// earliest index) candidate; the lanes are reduced at the end. The arithmetic is written
+/// earliest index) candidate; the lanes are reduced at the end. Fingers go in groups of up
+/// to [`MAX_FUSED`], each chunk of points loaded once per group. The arithmetic is written
 /// without fused multiply-adds so that every SIMD level gives bit-identical results.
+/// Returns false (and leaves `out` alone) if `cloud` holds a NaN or an infinity.
 #[inline(always)]
-fn cloud_impl<T: Real>(soa: &Soa<T>, dirs: &[[T; 3]], r2: T, out: &mut [Option<u32>]) {
+fn cloud_impl<T: Real>(
+    soa: &mut Soa<T>,
+    cloud: &[T],
+    dirs: &[[T; 3]],
+    r2: T,
+    fused: bool,
+    out: &mut [Option<u32>],
+) -> bool {
+    if !soa.fill(cloud) {
+        return false;
+    }
+    let group = if fused { MAX_FUSED } else { 1 };
+    for (d, o) in dirs.chunks(group).zip(out.chunks_mut(group)) {
+        match d.len() {
+            1 => fingers::<T, 1>(soa, d, r2, o),
+            2 => fingers::<T, 2>(soa, d, r2, o),
+            3 => fingers::<T, 3>(soa, d, r2, o),
+            4 => fingers::<T, 4>(soa, d, r2, o),
+            5 => fingers::<T, 5>(soa, d, r2, o),
+            _ => fingers::<T, MAX_FUSED>(soa, d, r2, o),
+        }
+    }
+    true
+}
+
+/// `F` fingers in one pass over the cloud.
+#[inline(always)]
+fn fingers<T: Real, const F: usize>(soa: &Soa<T>, dirs: &[[T; 3]], r2: T, out: &mut [Option<u32>]) {
+    let d: [[T; 3]; F] = std::array::from_fn(|f| dirs[f]);
     let chunks = soa.x.len() / LANES;
-    for (d, o) in dirs.iter().zip(out.iter_mut()) {
-        let mut best = [T::INFINITY; LANES];
-        let mut arg = [u32::MAX; LANES];
-        for c in 0..chunks {
-            let r = c * LANES..(c + 1) * LANES;
-            let x: &[T; LANES] = soa.x[r.clone()].try_into().unwrap();
-            let y: &[T; LANES] = soa.y[r.clone()].try_into().unwrap();
-            let z: &[T; LANES] = soa.z[r].try_into().unwrap();
+    let mut best = [[T::INFINITY; LANES]; F];
+    let mut arg = [[u32::MAX; LANES]; F];
+    for c in 0..chunks {
+        let r = c * LANES..(c + 1) * LANES;
+        let x: &[T; LANES] = soa.x[r.clone()].try_into().unwrap();
+        let y: &[T; LANES] = soa.y[r.clone()].try_into().unwrap();
+        let z: &[T; LANES] = soa.z[r].try_into().unwrap();
+        for f in 0..F {
+            let d = &d[f];
+            let (mut b, mut a) = (best[f], arg[f]);
             for l in 0..LANES {
                 let t = x[l] * d[0] + y[l] * d[1] + z[l] * d[2];
                 let (qx, qy, qz) = (x[l] - t * d[0], y[l] - t * d[1], z[l] - t * d[2]);
                 let q2 = qx * qx + qy * qy + qz * qz;
-                let take = (q2 <= r2) & (t < best[l]);
-                best[l] = if take { t } else { best[l] };
-                arg[l] = if take { (c * LANES + l) as u32 } else { arg[l] };
+                let take = (q2 <= r2) & (t < b[l]);
+                b[l] = if take { t } else { b[l] };
+                a[l] = if take { (c * LANES + l) as u32 } else { a[l] };
             }
+            (best[f], arg[f]) = (b, a);
         }
+    }
+    for f in 0..F {
         let mut bi = u32::MAX;
         let mut bt = T::INFINITY;
         for l in 0..LANES {
-            if arg[l] != u32::MAX && (best[l] < bt || (best[l] == bt && arg[l] < bi)) {
-                bt = best[l];
-                bi = arg[l];
+            let (b, a) = (best[f][l], arg[f][l]);
+            if a != u32::MAX && (b < bt || (b == bt && a < bi)) {
+                bt = b;
+                bi = a;
             }
         }
-        *o = (bi != u32::MAX).then_some(bi);
+        out[f] = (bi != u32::MAX).then_some(bi);
     }
 }
 
@@ -215,31 +283,47 @@ mod cloud_mv {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-    unsafe fn avx512<T: Real>(soa: &Soa<T>, dirs: &[[T; 3]], r2: T, out: &mut [Option<u32>]) {
-        cloud_impl(soa, dirs, r2, out)
+    unsafe fn avx512<T: Real>(
+        soa: &mut Soa<T>,
+        cloud: &[T],
+        dirs: &[[T; 3]],
+        r2: T,
+        fused: bool,
+        out: &mut [Option<u32>],
+    ) -> bool {
+        cloud_impl(soa, cloud, dirs, r2, fused, out)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn avx2<T: Real>(soa: &Soa<T>, dirs: &[[T; 3]], r2: T, out: &mut [Option<u32>]) {
-        cloud_impl(soa, dirs, r2, out)
+    unsafe fn avx2<T: Real>(
+        soa: &mut Soa<T>,
+        cloud: &[T],
+        dirs: &[[T; 3]],
+        r2: T,
+        fused: bool,
+        out: &mut [Option<u32>],
+    ) -> bool {
+        cloud_impl(soa, cloud, dirs, r2, fused, out)
     }
 
     #[inline]
     pub(super) fn run<T: Real>(
         level: Simd,
-        soa: &Soa<T>,
+        soa: &mut Soa<T>,
+        cloud: &[T],
         dirs: &[[T; 3]],
         r2: T,
+        fused: bool,
         out: &mut [Option<u32>],
-    ) {
+    ) -> bool {
         match level {
             // SAFETY: `level` only names a SIMD level that `simd_level` found on this CPU.
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => unsafe { avx512(soa, dirs, r2, out) },
+            Simd::Avx512 => unsafe { avx512(soa, cloud, dirs, r2, fused, out) },
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => unsafe { avx2(soa, dirs, r2, out) },
-            _ => cloud_impl(soa, dirs, r2, out),
+            Simd::Avx2 => unsafe { avx2(soa, cloud, dirs, r2, fused, out) },
+            _ => cloud_impl(soa, cloud, dirs, r2, fused, out),
         }
     }
 }
@@ -467,6 +551,24 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn fused_passes_match_one_pass_per_finger_for_any_finger_count() {
+        // 1..=13 fingers: every group size up to MAX_FUSED, and groups plus a remainder.
+        for f in 1..=13usize {
+            let dirs: Vec<f64> = (0..3 * f)
+                .map(|i| ((i * 7919) % 13) as f64 / 6.0 - 1.0 + 1e-3)
+                .collect();
+            for (seed, n) in [(4, 2048), (5, 21)] {
+                let pts = cloud(seed, 2 * n, 1.0, 0.0);
+                let shape = CloudShape::new(2, n);
+                let a = finger_contacts_with(&pts, shape, &dirs, 0.15, true).unwrap();
+                let b = finger_contacts_with(&pts, shape, &dirs, 0.15, false).unwrap();
+                assert_eq!(a.index, b.index, "{f} fingers, {n} points");
+                assert!(a.index.iter().any(|i| i.is_some()));
             }
         }
     }
