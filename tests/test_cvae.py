@@ -92,3 +92,69 @@ def test_bad_condition_shape(batch):
     with pytest.raises(mace.InputError, match="^c: "):
         small().sample(c, 2)
     assert np.isfinite(small().sample(c[0], 0).numpy()).all()
+
+
+def test_export_load_round_trip(tmp_path):
+    m = small()
+    path = m.export(tmp_path / "c.pt", metadata={"note": "y"})
+    loaded = ContactCVAE.load(path)
+    assert loaded.config == m.config and loaded.metadata["note"] == "y"
+    assert loaded.metadata["format"] == "mace-contact-cvae/2" and not loaded.training
+    for name, p in m.state_dict().items():
+        torch.testing.assert_close(loaded.state_dict()[name], p, atol=2e-3, rtol=2e-3)
+    with pytest.raises(mace.InputError, match="contact-cvae"):
+        from mace.models import PointCloudVAE
+
+        PointCloudVAE(latent_dim=8, num_points=16).export(tmp_path / "v.pt")
+        ContactCVAE.load(tmp_path / "v.pt")
+
+
+def test_training_presets_follow_the_seed():
+    from mace.training import TrainConfig
+
+    a = TrainConfig.preset("airplanes")
+    assert (a.dataset, a.sigma_z, a.beta_rec, a.beta_kl, a.lr, a.batch_size) == (
+        "airplanes",
+        0.2,
+        50.0,
+        1.0,
+        5e-4,
+        64,
+    )
+    assert abs(a.rotation - np.pi / 4) < 1e-12 and not a.conditional
+    c = TrainConfig.preset("airplanes-cvae", iterations=7)
+    assert c.conditional and c.lr == 2e-4 and c.beta_kl == 1.0 and c.iterations == 7
+    assert TrainConfig.preset("boxes") == TrainConfig()
+    with pytest.raises(mace.InputError, match="name"):
+        TrainConfig.preset("chairs")
+
+
+def test_train_cvae_on_contacts_lowers_the_loss_and_exports(tmp_path):
+    from mace.training import TrainConfig, train_vae
+
+    model = dict(
+        encoder_channels=(16, 32),
+        encoder_hidden=32,
+        decoder_channels=(32, 64),
+        condition_hidden=(32,),
+    )
+    config = TrainConfig.preset(
+        "airplanes-cvae",
+        n_train=8,
+        n_heldout=4,
+        points=128,
+        encoder_points=64,
+        latent_dim=8,
+        batch_size=8,
+        iterations=30,
+        threads=1,
+        log_every=0,
+        model=model,
+        lr=2e-3,
+    )
+    r = train_vae(config, tmp_path, progress=False)
+    losses = [h["loss"] for h in r.history]
+    assert np.mean(losses[-5:]) < np.mean(losses[:5])
+    assert isinstance(r.model, ContactCVAE) and r.heldout_chamfer is not None
+    loaded = ContactCVAE.load(tmp_path / "airplanes-cvae.pt")
+    assert loaded.config["num_points"] == 128 and loaded.fingers == 5

@@ -182,14 +182,39 @@ def test_cli_train_boxes(tmp_path, capsys) -> None:
     assert json.loads((out / "summary.json").read_text())["iterations"] == 3
 
 
-def test_export_is_float16_and_weights_only(tmp_path) -> None:
-    vae = tiny_vae()
+def test_export_is_compact_and_weights_only(tmp_path) -> None:
+    torch.manual_seed(0)
+    vae = PointCloudVAE(latent_dim=8, num_points=128, decoder_channels=(16, 512))
     path = vae.export(tmp_path / "w.pt", metadata={"note": "x"})
     payload = torch.load(path, weights_only=True)
-    assert all(v.dtype == torch.float16 for v in payload["state_dict"].values())
+    assert payload["format"] == "mace-pointcloud-vae/2"
+    packed = payload["packed"]
+    # matrices of ≥ 65536 entries are int8 with per-row scales, the rest float16
+    big = {k for k, v in vae.state_dict().items() if v.ndim == 2 and v.numel() >= 65536}
+    assert "decoder.layers.2.weight" in big and set(packed["int8"]) == big
+    assert packed["int8"]["decoder.layers.2.weight"]["q"].dtype == torch.int8
+    assert all(v.dtype == torch.float16 for v in packed["tensors"].values())
     loaded = PointCloudVAE.load(path)
     assert all(p.dtype == torch.float32 for p in loaded.parameters())
     assert loaded.metadata["note"] == "x" and not loaded.training
+    for name, p in vae.state_dict().items():
+        q = loaded.state_dict()[name]
+        # int8: half a quantisation step of the row's max; float16: relative 1e-3
+        tol = p.abs().amax(dim=-1, keepdim=True) / 254 + 1e-6 if p.ndim == 2 else 1e-3
+        assert bool(((q - p).abs() <= tol + 1e-3 * p.abs()).all()), name
+
+
+def test_version_1_weights_still_load(tmp_path) -> None:
+    vae = tiny_vae()
+    state = {k: v.half() for k, v in vae.state_dict().items()}
+    payload = {"format": "mace-pointcloud-vae/1", "config": vae.config, "state_dict": state}
+    torch.save(payload, tmp_path / "old.pt")
+    loaded = PointCloudVAE.load(tmp_path / "old.pt")
+    for name, p in vae.state_dict().items():
+        torch.testing.assert_close(loaded.state_dict()[name], p.half().float())
+    torch.save({"format": "something-else/1"}, tmp_path / "bad.pt")
+    with pytest.raises(mace.InputError, match="not a mace pointcloud-vae weights file"):
+        PointCloudVAE.load(tmp_path / "bad.pt")
 
 
 # ------------------------------------------------------------------------- MACE-VAE

@@ -25,16 +25,21 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mace._weights import read_weights, save_weights
 from mace.errors import InputError
 from mace.models.vae import PointNetEncoder, chamfer_distance
 
 __all__ = ["ContactCVAE", "CVAELoss", "contact_condition"]
+
+#: Kind tag of exported weight files (format ``mace-contact-cvae/<version>``).
+WEIGHTS_KIND = "contact-cvae"
 
 
 def contact_condition(points: Any, hit: Any) -> Tensor:
@@ -123,6 +128,43 @@ class ContactCVAE(nn.Module):
         self.prior_mu = nn.Linear(dims[-1], latent_dim)
         self.prior_logvar = nn.Linear(dims[-1], latent_dim)
         self.decoder = _InjectedDecoder(latent_dim, tuple(decoder_channels), num_points)
+        self._config = {
+            "fingers": self.fingers,
+            "latent_dim": self.latent_dim,
+            "num_points": self.num_points,
+            "encoder_channels": [int(c) for c in encoder_channels],
+            "encoder_hidden": int(encoder_hidden),
+            "decoder_channels": [int(c) for c in decoder_channels],
+            "condition_hidden": [int(c) for c in condition_hidden],
+        }
+        #: free-form information about how the weights were made (set by :meth:`load`)
+        self.metadata: dict[str, Any] = {}
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The constructor arguments, as a JSON-able dict."""
+        return dict(self._config)
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> ContactCVAE:
+        """Build a model from :attr:`config`."""
+        return cls(**config)
+
+    def export(
+        self, path: str | Path, *, int8: bool = True, metadata: dict[str, Any] | None = None
+    ) -> Path:
+        """Write compact weights plus the config (format ``mace-contact-cvae/2``; float16
+        with the large matrices as int8 + per-row scales, see :mod:`mace._weights`)."""
+        return save_weights(path, WEIGHTS_KIND, self.config, self.state_dict(), metadata, int8=int8)
+
+    @classmethod
+    def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> ContactCVAE:
+        """Load a file written by :meth:`export` (float32, eval mode, ``metadata`` set)."""
+        config, state, metadata = read_weights(path, WEIGHTS_KIND, map_location)
+        model = cls.from_config(config)
+        model.load_state_dict(state)
+        model.metadata = metadata
+        return model.eval()
 
     def _check_condition(self, c: Tensor) -> Tensor:
         if c.ndim != 2 or c.shape[1] != 4 * self.fingers:

@@ -24,13 +24,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mace._weights import read_weights, save_weights
 from mace.errors import InputError
 from mace.scoring import knn
 
 Proxy = Literal["latent", "encoder"]
 _LOG_2PI = math.log(2.0 * math.pi)
-#: Format tag written into exported weight files.
-WEIGHTS_FORMAT = "mace-pointcloud-vae/1"
+#: Kind tag of exported weight files (format ``mace-pointcloud-vae/<version>``).
+WEIGHTS_KIND = "pointcloud-vae"
 
 
 def chamfer_distance(a: Tensor, b: Tensor) -> Tensor:
@@ -271,31 +272,16 @@ class PointCloudVAE(nn.Module):
         self,
         path: str | Path,
         *,
-        dtype: torch.dtype = torch.float16,
+        int8: bool = True,
         metadata: dict[str, Any] | None = None,
     ) -> Path:
-        """Write compact weights (``dtype`` storage, float16 by default) plus the config.
+        """Write compact weights plus the config (format ``mace-pointcloud-vae/2``).
 
-        The file is a plain dict (format tag, ``config``, ``state_dict``, ``metadata``) that
-        :meth:`load` reads back with ``torch.load(weights_only=True)``.
+        Float16, with the large decoder matrices as int8 + per-row scales unless ``int8`` is
+        False (see :mod:`mace._weights`; 7.6 MB for the seed architecture instead of 14.7 MB
+        in float16). :meth:`load` reads it back with ``torch.load(weights_only=True)``.
         """
-        from mace import __version__
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        payload = {
-            "format": WEIGHTS_FORMAT,
-            "config": self.config,
-            "mace_version": str(__version__),
-            "metadata": dict(metadata or {}),
-            "state_dict": {
-                k: v.detach().to("cpu", dtype).contiguous() for k, v in self.state_dict().items()
-            },
-        }
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        torch.save(payload, tmp)
-        tmp.replace(path)
-        return path
+        return save_weights(path, WEIGHTS_KIND, self.config, self.state_dict(), metadata, int8=int8)
 
     @classmethod
     def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> PointCloudVAE:
@@ -303,14 +289,10 @@ class PointCloudVAE(nn.Module):
 
         The export's ``metadata`` is available afterwards as ``model.metadata``.
         """
-        payload = torch.load(Path(path), map_location=map_location, weights_only=True)
-        if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
-            raise InputError(f"{path} is not a mace point-cloud VAE weights file")
-        model = cls.from_config(payload["config"])
-        state = {k: v.float() for k, v in payload["state_dict"].items()}
+        config, state, metadata = read_weights(path, WEIGHTS_KIND, map_location)
+        model = cls.from_config(config)
         model.load_state_dict(state)
-        model.metadata = dict(payload.get("metadata", {}))
-        model.metadata.setdefault("mace_version", payload.get("mace_version"))
+        model.metadata = metadata
         return model.eval()
 
 
