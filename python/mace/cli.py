@@ -6,22 +6,39 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+_TRAIN_HELP = {
+    "boxes": (
+        "train the completion-domain point-cloud VAE on procedural boxes",
+        "Train the point-cloud VAE prior on procedural boxes (seed settings: latent 128, "
+        "sigma_z 1, beta_rec 1, beta_KL 0.1, Adam 2e-4, batch 64, z rotation +-pi).",
+    ),
+    "airplanes": (
+        "train the grasping-domain point-cloud VAE on procedural airplanes",
+        "Train the point-cloud VAE prior on procedural airplanes (seed settings: latent 128, "
+        "sigma_z 0.2, beta_rec 50, beta_KL 1, Adam 5e-4, batch 64, z rotation +-pi/4).",
+    ),
+    "airplanes-cvae": (
+        "train the grasping-domain CVAE baseline on (airplane, contacts) pairs",
+        "Train the CVAE baseline conditioned on the finger contacts of the default layout "
+        "(seed settings: as the airplanes VAE but beta_KL 1 and Adam 2e-4).",
+    ),
+}
 
-def _add_train_boxes(train_sub: argparse._SubParsersAction) -> None:
+
+def _add_train(train_sub: argparse._SubParsersAction, name: str) -> None:
     from mace.training import TrainConfig
 
-    d = TrainConfig()
+    d = TrainConfig.preset(name)
+    short, long = _TRAIN_HELP[name]
     p = train_sub.add_parser(
-        "boxes",
-        help="train the completion-domain point-cloud VAE on procedural boxes",
+        name,
+        help=short,
         description=(
-            "Train the point-cloud VAE prior on procedural boxes (seed settings: latent 128, "
-            "sigma_z 1, beta_rec 1, beta_KL 0.1, Adam 2e-4, batch 64, z rotation +-pi). "
-            "Writes OUT/checkpoint.pt, OUT/history.json, OUT/summary.json and the float16 "
-            "export OUT/boxes.pt (copy it with --export)."
+            f"{long} Writes OUT/checkpoint.pt, OUT/history.json, OUT/summary.json and the "
+            f"compact weights OUT/{name}.pt (copy them with --export)."
         ),
     )
-    p.add_argument("--out", default="runs/boxes", help="output folder (default %(default)s)")
+    p.add_argument("--out", default=f"runs/{name}", help="output folder (default %(default)s)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--iterations", type=int, default=d.iterations)
     p.add_argument(
@@ -39,21 +56,25 @@ def _add_train_boxes(train_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sigma-z", type=float, default=d.sigma_z)
     p.add_argument("--beta-rec", type=float, default=d.beta_rec)
     p.add_argument("--beta-kl", type=float, default=d.beta_kl)
+    p.add_argument(
+        "--kl-warmup", type=int, default=d.kl_warmup, help="steps of linear beta_KL ramp"
+    )
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--checkpoint-every", type=float, default=d.checkpoint_every_s, help="seconds")
     p.add_argument("--log-every", type=int, default=d.log_every, help="iterations")
-    p.add_argument("--export", default=None, help="also copy the float16 weights to this path")
+    p.add_argument("--export", default=None, help="also copy the weights to this path")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_train_boxes)
+    p.set_defaults(func=_cmd_train, preset=name)
 
 
-def _cmd_train_boxes(args: argparse.Namespace) -> int:
+def _cmd_train(args: argparse.Namespace) -> int:
     import shutil
 
     from mace.training import TrainConfig, train_vae
 
-    config = TrainConfig(
+    config = TrainConfig.preset(
+        args.preset,
         n_train=args.n_train,
         n_heldout=args.n_heldout,
         points=args.points,
@@ -62,6 +83,7 @@ def _cmd_train_boxes(args: argparse.Namespace) -> int:
         sigma_z=args.sigma_z,
         beta_rec=args.beta_rec,
         beta_kl=args.beta_kl,
+        kl_warmup=args.kl_warmup,
         lr=args.lr,
         batch_size=args.batch_size,
         iterations=args.iterations,
@@ -70,11 +92,17 @@ def _cmd_train_boxes(args: argparse.Namespace) -> int:
         checkpoint_every_s=args.checkpoint_every,
         log_every=args.log_every,
     )
-    print(f"mace train boxes: {config}", flush=True)
+    print(f"mace train {args.preset}: {config}", flush=True)
     try:
-        result = train_vae(config, args.out, resume=args.resume, progress=not args.no_progress)
+        result = train_vae(
+            config,
+            args.out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            export_name=f"{args.preset}.pt",
+        )
     except KeyboardInterrupt:
-        print(f"stopped; continue with: mace train boxes --out {args.out} --resume", flush=True)
+        print(f"stopped; continue with: mace train {args.preset} --out {args.out} --resume")
         return 130
     print(
         f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
@@ -83,7 +111,7 @@ def _cmd_train_boxes(args: argparse.Namespace) -> int:
         flush=True,
     )
     if args.export:
-        shutil.copyfile(f"{args.out}/boxes.pt", args.export)
+        shutil.copyfile(f"{args.out}/{args.preset}.pt", args.export)
         print(f"copied weights to {args.export}", flush=True)
     return 0
 
@@ -120,7 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     train = sub.add_parser("train", help="reproduce a shipped prior")
     train_sub = train.add_subparsers(dest="prior", required=True)
-    _add_train_boxes(train_sub)
+    for name in ("boxes", "airplanes", "airplanes-cvae"):
+        _add_train(train_sub, name)
     demo = sub.add_parser("demo", help="run a whole inference on a shipped prior")
     demo_sub = demo.add_subparsers(dest="domain", required=True)
     _add_demo_completion(demo_sub)
@@ -134,7 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _domain_commands() -> list:
     """``register(train_sub, eval_sub, demo_sub)`` functions of the domains' CLI modules."""
-    return []
+    from mace import cli_grasp
+
+    return [cli_grasp.register]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -46,12 +46,23 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from mace.data import boxes
+from mace.data import airplanes, boxes
 from mace.errors import InputError
+from mace.models.cvae import ContactCVAE
 from mace.models.vae import PointCloudVAE, chamfer_distance
 
 #: Iterations of the shipped "boxes" prior (fits in about an hour on 2 CPU cores).
 BOXES_ITERATIONS = 6200
+#: Iterations of the shipped "airplanes" prior and of the "airplanes-cvae" baseline.
+AIRPLANES_ITERATIONS = 3000
+#: KL warm-up steps of the airplanes VAE (see :attr:`TrainConfig.kl_warmup`).
+AIRPLANES_KL_WARMUP = 500
+#: Procedural airplanes in the grasping domain's training set (ShapeNet has 4045 airplanes).
+AIRPLANES_TRAIN = 4000
+
+#: The datasets :func:`train_vae` generates and the presets of :meth:`TrainConfig.preset`.
+DATASETS = ("boxes", "airplanes")
+PRESETS = ("boxes", "airplanes", "airplanes-cvae")
 
 #: Config fields that must match for ``resume`` to continue a run.
 _RESUME_FIELDS = (
@@ -68,15 +79,21 @@ _RESUME_FIELDS = (
     "rotation",
     "seed",
     "model",
+    "conditional",
+    "fingers",
+    "radius",
+    "kl_warmup",
 )
 
 
 @dataclass
 class TrainConfig:
-    """Settings of :func:`train_vae` (defaults: the seed's completion-domain prior).
+    """Settings of :func:`train_vae` (defaults: the seed's completion-domain prior; the
+    grasping domain's are :meth:`preset` ``("airplanes")`` and ``("airplanes-cvae")``).
 
     Attributes:
-        dataset: name of the data generator (only ``"boxes"``).
+        dataset: the data generator, ``"boxes"`` (:func:`mace.data.boxes`) or
+            ``"airplanes"`` (:func:`mace.data.airplanes`).
         n_train: training clouds (seed: 10K).
         n_heldout: held-out clouds for the final reconstruction Chamfer.
         points: points per cloud (seed: 2048).
@@ -89,7 +106,14 @@ class TrainConfig:
         threads: torch intra-op threads (None: leave torch's setting).
         checkpoint_every_s: seconds between checkpoints (plus one at the end).
         log_every: iterations between plain-text log lines (0: none).
-        model: extra :class:`PointCloudVAE` keyword arguments (e.g. smaller layers in tests).
+        model: extra model keyword arguments (e.g. smaller layers in tests).
+        conditional: train the :class:`~mace.models.ContactCVAE` baseline instead of the
+            VAE, conditioned on each (rotated) training cloud's finger contacts.
+        fingers, radius: the contact layout of the condition (:class:`~mace.tasks.GraspTask`).
+        kl_warmup: ramp β_KL linearly from 0 to its value over the first ``kl_warmup`` steps
+            (0: none). The airplanes VAE needs it: with the seed's σ_z = 0.2 and β_KL = 1
+            from the first step, a run collapsed onto its prior (KL 614 → 0.36 nats in 600
+            steps, reconstruction stuck at the mean airplane's Chamfer of 14.0).
     """
 
     dataset: str = "boxes"
@@ -110,15 +134,53 @@ class TrainConfig:
     checkpoint_every_s: float = 300.0
     log_every: int = 100
     model: dict[str, Any] = field(default_factory=dict)
+    conditional: bool = False
+    fingers: str = "default"
+    radius: float = 0.04
+    kl_warmup: int = 0
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> TrainConfig:
+        """The shipped settings of prior ``name`` (one of :data:`PRESETS`), then ``overrides``.
+
+        - ``"boxes"``: the defaults (completion, seed appendix C).
+        - ``"airplanes"``: seed appendix A — σ_z 0.2, β_rec 50, β_KL 1, Adam 5e-4, batch 64,
+          z rotation ±π/4, on :data:`AIRPLANES_TRAIN` procedural airplanes.
+        - ``"airplanes-cvae"``: the CVAE baseline — the same but β_KL 1 and Adam 2e-4
+          (seed: "mostly trained with the same hyperparameters"), conditioned on the
+          default finger layout's contacts.
+        """
+        if name not in PRESETS:
+            raise InputError(f"name: expected one of {PRESETS}, got {name!r}")
+        settings: dict[str, Any] = {}
+        if name.startswith("airplanes"):
+            settings = dict(
+                dataset="airplanes",
+                n_train=AIRPLANES_TRAIN,
+                sigma_z=0.2,
+                beta_rec=50.0,
+                beta_kl=1.0,
+                lr=5e-4,
+                rotation=math.pi / 4,
+                iterations=AIRPLANES_ITERATIONS,
+            )
+            if name == "airplanes":
+                settings["kl_warmup"] = AIRPLANES_KL_WARMUP
+        if name == "airplanes-cvae":
+            settings.update(lr=2e-4, conditional=True)
+        settings.update(overrides)
+        return cls(**settings)
 
     def validate(self) -> None:
         """Raise :class:`InputError` on a setting that cannot work."""
-        if self.dataset != "boxes":
-            raise InputError(f"dataset must be 'boxes', got {self.dataset!r}")
+        if self.dataset not in DATASETS:
+            raise InputError(f"dataset must be one of {DATASETS}, got {self.dataset!r}")
+        if not (self.radius > 0 and math.isfinite(self.radius)):
+            raise InputError(f"radius must be positive, got {self.radius}")
         for name in ("n_train", "points", "latent_dim", "batch_size"):
             if getattr(self, name) < 1:
                 raise InputError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("n_heldout", "iterations", "log_every"):
+        for name in ("n_heldout", "iterations", "log_every", "kl_warmup"):
             if getattr(self, name) < 0:
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.encoder_points is not None and self.encoder_points < 1:
@@ -141,7 +203,7 @@ class TrainResult:
         out_dir: where checkpoints and the export were written (None: nowhere).
     """
 
-    model: PointCloudVAE
+    model: PointCloudVAE | ContactCVAE
     history: list[dict[str, float]]
     heldout_chamfer: float | None
     train_time_s: float
@@ -184,9 +246,44 @@ def heldout_chamfer(model: PointCloudVAE, clouds: Tensor, chunk: int = 64) -> fl
 
 
 def _make_data(config: TrainConfig) -> tuple[Tensor, Tensor]:
-    train = torch.from_numpy(boxes(config.n_train, config.points, seed=config.seed))
-    held = torch.from_numpy(boxes(config.n_heldout, config.points, seed=config.seed + 1_000_003))
+    make = boxes if config.dataset == "boxes" else airplanes
+    train = torch.from_numpy(make(config.n_train, config.points, seed=config.seed))
+    held = torch.from_numpy(make(config.n_heldout, config.points, seed=config.seed + 1_000_003))
     return train, held
+
+
+class _Conditioner:
+    """The CVAE's condition of clouds (B, N, 3): their finger contacts under a layout."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        from mace.tasks.grasp import finger_layout
+
+        self.directions = finger_layout(config.fingers)
+        self.radius = config.radius
+
+    def __call__(self, x: Tensor) -> Tensor:
+        from mace.models.cvae import contact_condition
+        from mace.scoring import finger_contacts
+
+        points, _, hit = finger_contacts(x.detach().contiguous(), self.directions, self.radius)
+        return contact_condition(points, hit)
+
+
+@torch.no_grad()
+def heldout_chamfer_cvae(
+    model: ContactCVAE, clouds: Tensor, condition: _Conditioner, chunk: int = 64
+) -> float:
+    """Mean Chamfer (k = 1) between clouds and the CVAE's reconstructions from μ of q(z|x)."""
+    was_training = model.training
+    model.eval()
+    parts = []
+    for i in range(0, len(clouds), chunk):
+        x = clouds[i : i + chunk]
+        mu, _ = model.encode(x)
+        pmu, _ = model.prior(condition(x))
+        parts.append(chamfer_distance(model.decode(mu, pmu), x))
+    model.train(was_training)
+    return float(torch.cat(parts).mean())
 
 
 def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
@@ -203,26 +300,29 @@ def train_vae(
     progress: bool = True,
     data: Tensor | None = None,
     heldout: Tensor | None = None,
-    export_name: str | None = "boxes.pt",
+    export_name: str | None = "auto",
     log: Callable[[str], None] | None = None,
 ) -> TrainResult:
-    """Train a :class:`PointCloudVAE` on procedural boxes (or on ``data``).
+    """Train a :class:`PointCloudVAE` (or, with ``config.conditional``, the
+    :class:`~mace.models.ContactCVAE` baseline) on procedural boxes or airplanes (or ``data``).
 
     Each step draws ``batch_size`` training clouds (with replacement), rotates each about z
     by a random angle in [−rotation, rotation], encodes a random ``encoder_points`` subset of
     its points, and minimises β_rec · Chamfer(reconstruction, full rotated cloud) +
-    β_KL · KL(q(z|x) ‖ N(0, σ_z²)) with Adam.
+    β_KL · KL(q(z|x) ‖ N(0, σ_z²)) with Adam. The CVAE's KL is to its conditional prior
+    p(z | c), c = the rotated cloud's finger contacts (``config.fingers``, ``config.radius``).
 
     Args:
         config: the settings (default :class:`TrainConfig()` — the shipped prior's).
         out_dir: folder for ``checkpoint.pt`` (every ``checkpoint_every_s`` and at the end),
-            ``history.json`` and the float16 export ``export_name``; None: write nothing.
+            ``history.json`` and the compact export ``export_name``; None: write nothing.
         resume: continue from ``out_dir/checkpoint.pt`` when it exists (same settings needed;
             ``iterations`` may be raised to train longer).
         progress: show a tqdm progress bar.
         data: training clouds (n, N, 3) instead of generating ``n_train`` boxes.
         heldout: held-out clouds instead of generating ``n_heldout`` boxes.
-        export_name: file name of the float16 export in ``out_dir`` (None: no export).
+        export_name: file name of the weights export in ``out_dir`` (None: no export;
+            ``"auto"``: ``<dataset>.pt``, ``<dataset>-cvae.pt`` for the CVAE).
         log: where plain-text progress lines go (default: ``tqdm.write``).
 
     Returns:
@@ -249,12 +349,22 @@ def train_vae(
         raise InputError(f"data must have shape (n>0, N, 3), got {tuple(data.shape)}")
 
     torch.manual_seed(config.seed)
-    model = PointCloudVAE(
-        latent_dim=config.latent_dim,
-        num_points=data.shape[1],
-        sigma_z=config.sigma_z,
-        **config.model,
-    )
+    condition = _Conditioner(config) if config.conditional else None
+    model: PointCloudVAE | ContactCVAE
+    if condition is not None:
+        model = ContactCVAE(
+            fingers=len(condition.directions),
+            latent_dim=config.latent_dim,
+            num_points=data.shape[1],
+            **config.model,
+        )
+    else:
+        model = PointCloudVAE(
+            latent_dim=config.latent_dim,
+            num_points=data.shape[1],
+            sigma_z=config.sigma_z,
+            **config.model,
+        )
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
     history: list[dict[str, float]] = []
@@ -263,7 +373,9 @@ def train_vae(
     if resume and ckpt_path is not None and ckpt_path.exists():
         state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         saved = state["config"]
-        diff = [k for k in _RESUME_FIELDS if saved.get(k) != dataclasses.asdict(config)[k]]
+        defaults = dataclasses.asdict(TrainConfig())  # for checkpoints older than a field
+        mine = dataclasses.asdict(config)
+        diff = [k for k in _RESUME_FIELDS if saved.get(k, defaults[k]) != mine[k]]
         if diff:
             raise InputError(f"cannot resume {ckpt_path}: settings differ in {diff}")
         model.load_state_dict(state["model"])
@@ -317,9 +429,22 @@ def train_vae(
             angle = (torch.rand(config.batch_size, generator=gen) * 2 - 1) * config.rotation
             x = rotate_z(data[idx], angle)
             x_in = random_point_subset(x, enc_points, gen)
-            terms = model.loss(
-                x_in, x, beta_rec=config.beta_rec, beta_kl=config.beta_kl, generator=gen
-            )
+            beta_kl = config.beta_kl
+            if config.kl_warmup > 0:
+                beta_kl *= min(1.0, (it + 1) / config.kl_warmup)
+            if condition is not None:
+                terms = model.loss(
+                    x_in,
+                    condition(x),
+                    x,
+                    beta_rec=config.beta_rec,
+                    beta_kl=beta_kl,
+                    generator=gen,
+                )
+            else:
+                terms = model.loss(
+                    x_in, x, beta_rec=config.beta_rec, beta_kl=beta_kl, generator=gen
+                )
             opt.zero_grad(set_to_none=True)
             terms.loss.backward()
             opt.step()
@@ -369,7 +494,11 @@ def train_vae(
     model.eval()
     held = None
     if heldout is not None and len(heldout) > 0:
-        held = heldout_chamfer(model, torch.as_tensor(heldout, dtype=torch.float32))
+        held_clouds = torch.as_tensor(heldout, dtype=torch.float32)
+        if condition is not None:
+            held = heldout_chamfer_cvae(model, held_clouds, condition)  # type: ignore[arg-type]
+        else:
+            held = heldout_chamfer(model, held_clouds)  # type: ignore[arg-type]
         say(f"held-out reconstruction Chamfer (k=1, mean over {len(heldout)}): {held:.4f}")
     result = TrainResult(
         model=model, history=history, heldout_chamfer=held, train_time_s=elapsed, out_dir=out
@@ -385,6 +514,8 @@ def train_vae(
             "config": dataclasses.asdict(config),
         }
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        if export_name == "auto":
+            export_name = f"{config.dataset}{'-cvae' if config.conditional else ''}.pt"
         if export_name is not None:
             path = model.export(
                 out / export_name,
@@ -397,15 +528,21 @@ def train_vae(
                     "train_time_s": elapsed,
                 },
             )
-            say(f"exported float16 weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")
+            say(f"exported weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")
     return result
 
 
 __all__ = [
+    "AIRPLANES_ITERATIONS",
+    "AIRPLANES_KL_WARMUP",
+    "AIRPLANES_TRAIN",
     "BOXES_ITERATIONS",
+    "DATASETS",
+    "PRESETS",
     "TrainConfig",
     "TrainResult",
     "heldout_chamfer",
+    "heldout_chamfer_cvae",
     "random_point_subset",
     "rotate_z",
     "train_vae",
