@@ -1,6 +1,6 @@
 """Whole tuning runs on the shipped priors, timed, next to the paper's GPU times.
 
-Run: ``python benches/tuning.py [--domains completion] [--steps N]``. Each run uses the
+Run: ``python benches/tuning.py [--steps N] [--grasp-steps N]``. Each run uses the
 seed's schedule; the table splits the wall time into sampling/decoding, scoring and the
 gradient updates (``TuneResult.timings``). For the completion domain the same run is also
 timed with the score computed by a torch brute force (``cdist`` + ``topk``) instead of the
@@ -17,7 +17,7 @@ import torch
 import mace
 from mace import data, priors, tasks
 
-PAPER_GPU_SECONDS = {"completion": 40.0}
+PAPER_GPU_SECONDS = {"completion": 40.0, "grasp": 25.0}
 
 
 class TorchCompletionTask(tasks.CompletionTask):
@@ -61,10 +61,32 @@ def completion(steps: int, task_cls: type = tasks.CompletionTask) -> dict[str, f
     }
 
 
+def grasp(steps: int, fingers: str = "default") -> dict[str, float]:
+    """The grasping tuning of ``mace demo grasp`` (seed schedule) on held-out airplane 0."""
+    from mace.grasping import GRASP_SCHEDULE, HELDOUT_SEED
+
+    gt = data.airplanes(1, seed=HELDOUT_SEED)[0]
+    task = tasks.GraspTask(gt, fingers=fingers)
+    prior = priors.load("airplanes")
+    t0 = time.perf_counter()
+    res = mace.tune(
+        prior, task, **dict(GRASP_SCHEDULE, steps=steps), seed=0, progress=False
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    tm = res.timings
+    return {
+        "wall": wall,
+        "sample": tm["sample"],
+        "score": tm["score"],
+        "update": tm["log_prob"] + tm["optimizer"],
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=4000, help="completion steps (seed: 4000)")
     ap.add_argument("--torch-steps", type=int, default=512, help="steps for the torch variant")
+    ap.add_argument("--grasp-steps", type=int, default=2500, help="grasp steps (seed: 2500)")
     args = ap.parse_args()
     print(f"mace {mace.__version__}, torch {torch.__version__}, {torch.get_num_threads()} threads")
     print("| run | steps | wall s | sample s | score s | update s | paper GPU s |")
@@ -75,6 +97,14 @@ def main() -> None:
         f"| completion (mace) | {args.steps} | {r['wall']:.2f} | {r['sample']:.2f} | "
         f"{r['score']:.2f} | {r['update']:.2f} | {paper:.1f} |"
     )
+    if args.grasp_steps:
+        for fingers in ("default", "ood"):
+            g = grasp(args.grasp_steps, fingers)
+            paper = PAPER_GPU_SECONDS["grasp"] * args.grasp_steps / 2500
+            print(
+                f"| grasp, {fingers} fingers (mace) | {args.grasp_steps} | {g['wall']:.2f} | "
+                f"{g['sample']:.2f} | {g['score']:.2f} | {g['update']:.2f} | {paper:.1f} |"
+            )
     if args.torch_steps:
         t = completion(args.torch_steps, TorchCompletionTask)
         print(

@@ -81,7 +81,7 @@ def plot_clouds(
     everything = pts.reshape(-1, 3) if obs is None else np.concatenate([pts.reshape(-1, 3), obs])
     if fingers is not None:
         everything = np.concatenate([everything, _finger_ends(*fingers).reshape(-1, 3)])
-    lo, hi = everything.min(axis=0), everything.max(axis=0)
+    lo, hi = np.nanmin(everything, axis=0), np.nanmax(everything, axis=0)
     centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2 or 1.0
     for i, ax in enumerate(axes[:k]):
         c = pts[i]

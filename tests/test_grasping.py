@@ -1,0 +1,73 @@
+"""The grasping experiments (mace.grasping): inference on one object, eval and demo CLIs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import mace
+from mace import cli, grasping, plots
+from mace.data import airplanes
+from mace.models import ContactCVAE, LatentPriorVAE, PointCloudVAE
+from mace.tasks.grasp import DEFAULT_FINGERS
+
+
+@pytest.fixture(scope="module")
+def small_models():
+    torch.manual_seed(0)
+    vae = PointCloudVAE(
+        latent_dim=8, num_points=256, encoder_channels=(16, 32), encoder_hidden=32,
+        decoder_channels=(32, 64), sigma_z=0.2,
+    )  # fmt: skip
+    cvae = ContactCVAE(
+        latent_dim=8, num_points=256, encoder_channels=(16, 32), encoder_hidden=32,
+        decoder_channels=(32, 64), condition_hidden=(32,),
+    )  # fmt: skip
+    return LatentPriorVAE(vae.requires_grad_(False).eval()), cvae.eval()
+
+
+def test_plot_clouds_draws_the_fingers(tmp_path):
+    cloud = airplanes(1, points=256, seed=3)[0]
+    contacts = cloud[:5].copy()
+    contacts[2] = np.nan  # a miss is not drawn
+    fig, axes = plots.plot_clouds(cloud, fingers=(contacts, DEFAULT_FINGERS, 0.04))
+    assert len(axes) == 1 and len(axes[0].collections) == 1 + 4  # the cloud + 4 cylinders
+    assert plots.draw_fingers(axes[0], contacts, DEFAULT_FINGERS, 0.04) is axes[0]
+    assert (tmp_path / "f.png").exists() is False
+    plots.save(fig, tmp_path / "f.png")
+    assert (tmp_path / "f.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("layout", ["default", "ood"])
+def test_infer_one_compares_the_three_methods(small_models, layout):
+    prior, cvae = small_models
+    gt = airplanes(1, points=256, seed=grasping.HELDOUT_SEED)[0]
+    before = prior.mu.detach().clone()
+    r = grasping.infer_one(gt, layout, samples=8, steps=64, prior=prior, cvae=cvae)
+    torch.testing.assert_close(prior.mu.detach(), before)  # the given prior is not tuned
+    assert r["task"].directions.shape == (5, 3) and len(r["result"].history) == 64
+    for m in grasping.METHODS:
+        assert 0.0 <= r[m]["score"] <= 1.0 and r[m]["CD"] >= r[m]["CD best"] >= 0
+        assert r[m]["time s"] > 0 and r[m]["points"].shape == (8, 256, 3)
+    with pytest.raises(mace.InputError, match="samples"):
+        grasping.infer_one(gt, layout, samples=0, prior=prior, cvae=cvae)
+
+
+def test_format_table_and_bad_eval_arguments():
+    text = grasping.format_table({"prior": {"score": (0.5, 0.1)}}, "t")
+    assert "0.5 ± 0.1" in text and text.startswith("t")
+    with pytest.raises(mace.InputError, match="objects"):
+        grasping.evaluate(0)
+    with pytest.raises(mace.InputError, match="layouts"):
+        grasping.evaluate(1, ("sideways",))
+
+
+def test_cli_has_the_grasp_commands():
+    p = cli.build_parser()
+    a = p.parse_args(["eval", "grasp", "--objects", "3", "--layouts", "ood"])
+    assert a.objects == 3 and a.layouts == ["ood"] and a.func is not None
+    a = p.parse_args(["demo", "grasp", "--ood", "--steps", "10"])
+    assert a.ood and a.steps == 10
+    a = p.parse_args(["train", "airplanes-cvae", "--iterations", "5"])
+    assert a.preset == "airplanes-cvae" and a.iterations == 5
