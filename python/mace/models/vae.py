@@ -194,7 +194,14 @@ class PointCloudVAE(nn.Module):
     # -- the model ------------------------------------------------------------------------
     def encode(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Posterior q(z|x): x (B, N, 3), any N ≥ 1 → (μ, log σ²), each (B, latent_dim)."""
-        return self.encoder(_check_clouds(x))
+        mu, logvar = self.encoder(_check_clouds(x))
+        if self.sigma_z != 1.0:
+            # The encoder works in units of the prior: an untrained one starts at about
+            # N(0, σ_z²) instead of N(0, 1). With σ_z = 0.2 the unit start costs ≈ 10 nats
+            # of KL per dimension and the airplanes VAE collapsed onto its prior.
+            mu = mu * self.sigma_z
+            logvar = logvar + 2.0 * math.log(self.sigma_z)
+        return mu, logvar
 
     def decode(self, z: Tensor) -> Tensor:
         """z (B, latent_dim) → clouds (B, num_points, 3)."""
