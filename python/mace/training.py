@@ -54,9 +54,9 @@ from mace.models.vae import PointCloudVAE, chamfer_distance
 #: Iterations of the shipped "boxes" prior (fits in about an hour on 2 CPU cores).
 BOXES_ITERATIONS = 6200
 #: Iterations of the shipped "airplanes" prior and of the "airplanes-cvae" baseline.
-AIRPLANES_ITERATIONS = 3000
+AIRPLANES_ITERATIONS = 2000
 #: KL warm-up steps of the airplanes VAE (see :attr:`TrainConfig.kl_warmup`).
-AIRPLANES_KL_WARMUP = 500
+AIRPLANES_KL_WARMUP = 300
 #: Procedural airplanes in the grasping domain's training set (ShapeNet has 4045 airplanes).
 AIRPLANES_TRAIN = 4000
 
@@ -110,10 +110,13 @@ class TrainConfig:
         conditional: train the :class:`~mace.models.ContactCVAE` baseline instead of the
             VAE, conditioned on each (rotated) training cloud's finger contacts.
         fingers, radius: the contact layout of the condition (:class:`~mace.tasks.GraspTask`).
-        kl_warmup: ramp β_KL linearly from 0 to its value over the first ``kl_warmup`` steps
-            (0: none). The airplanes VAE needs it: with the seed's σ_z = 0.2 and β_KL = 1
-            from the first step, a run collapsed onto its prior (KL 614 → 0.36 nats in 600
-            steps, reconstruction stuck at the mean airplane's Chamfer of 14.0).
+        kl_warmup: train a plain autoencoder (β_KL = 0, no reparameterisation noise) for
+            ``kl_warmup`` steps, then ramp both linearly to their values over as many steps
+            (0: none; the VAE only, the CVAE ignores it). The airplanes VAE needs it: with
+            the seed's settings from the first step — and with ramps that start at once —
+            runs collapsed onto the prior within 100 steps (KL 0.1–1 nats, reconstruction
+            stuck at the mean airplane's Chamfer of 14.0, the encoder's pooled features
+            constant across airplanes: their std 3.5e-4, half its ReLUs dead).
     """
 
     dataset: str = "boxes"
@@ -429,9 +432,10 @@ def train_vae(
             angle = (torch.rand(config.batch_size, generator=gen) * 2 - 1) * config.rotation
             x = rotate_z(data[idx], angle)
             x_in = random_point_subset(x, enc_points, gen)
-            beta_kl = config.beta_kl
+            beta_kl, noise = config.beta_kl, 1.0
             if config.kl_warmup > 0:
-                beta_kl *= min(1.0, (it + 1) / config.kl_warmup)
+                noise = min(1.0, max(0.0, it / config.kl_warmup - 1.0))
+                beta_kl *= noise
             if condition is not None:
                 terms = model.loss(
                     x_in,
@@ -443,7 +447,7 @@ def train_vae(
                 )
             else:
                 terms = model.loss(
-                    x_in, x, beta_rec=config.beta_rec, beta_kl=beta_kl, generator=gen
+                    x_in, x, beta_rec=config.beta_rec, beta_kl=beta_kl, generator=gen, noise=noise
                 )
             opt.zero_grad(set_to_none=True)
             terms.loss.backward()
