@@ -42,7 +42,9 @@ def test_log_prob_is_the_mixture_density() -> None:
     for i in range(2):
         out = m.nets[i](inp)
         w = torch.softmax(out[:, :2], 1)
-        mu, s = out[:, 2:4], out[:, 4:].clamp(-7, 2).exp()
+        mu = 1.1 * torch.tanh(out[:, 2:4])
+        min_std = 0.0025 * 2 / (m.upper[i] - m.lower[i])
+        s = min_std + torch.nn.functional.softplus(out[:, 4:])
         dens = (
             w * torch.exp(-0.5 * ((u[:, i : i + 1] - mu) / s) ** 2) / (s * math.sqrt(2 * math.pi))
         ).sum(1)
@@ -50,6 +52,56 @@ def test_log_prob_is_the_mixture_density() -> None:
         inp = torch.cat([inp, u[:, i : i + 1]], 1)
     want += torch.log(2 / (m.upper - m.lower)).sum()
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+
+
+def _push_last_layer(m: AutoregressiveIK, mean: float, std: float) -> None:
+    """Make every joint's mixture output constant raw values (zero weights)."""
+    with torch.no_grad():
+        for net in m.nets:
+            last = net[-1]
+            last.weight.zero_()
+            k = m.components
+            last.bias[:k] = 0.0
+            last.bias[k : 2 * k] = mean
+            last.bias[2 * k :] = std
+
+
+def test_means_are_bounded_and_std_has_a_floor() -> None:
+    m = _small(dof=2)
+    # raw mean +50 -> tanh saturates at 1.1 (normalised); raw std -50 -> softplus ~ 0
+    _push_last_layer(m, 50.0, -50.0)
+    with torch.no_grad():
+        _, mu, std = m._mixture(0, torch.zeros(1, 3))
+    torch.testing.assert_close(mu, torch.full_like(mu, 1.1))
+    want = 0.0025 * 2 / float(m.upper[0] - m.lower[0])
+    torch.testing.assert_close(std, torch.full_like(std, want))
+    # in joint units: the smallest std is 0.0025 (rad)
+    assert float(std[0, 0]) * float(m.upper[0] - m.lower[0]) / 2 == pytest.approx(0.0025)
+
+
+def test_samples_respect_the_limits() -> None:
+    m = _small(dof=3)
+    _push_last_layer(m, 50.0, 0.0)  # means 5 % beyond the upper limits, wide components
+    with torch.no_grad():
+        x = m.sample(5000, torch.zeros(3), generator=torch.Generator().manual_seed(0))
+    assert bool((x >= m.lower).all() and (x <= m.upper).all())
+    assert bool((x == m.upper).any())  # the tail beyond the limit is clipped onto it
+    assert torch.isfinite(m.log_prob(x, torch.zeros(3))).all()
+
+
+def test_export_and_load_round_trip(tmp_path) -> None:
+    m = _small(dof=3, cond_center=[0.1, 0.2, 0.3])
+    path = m.export(tmp_path / "ik.pt", metadata={"note": "x"})
+    back = AutoregressiveIK.load(path)
+    assert back.metadata == {"note": "x"}
+    x = m.sample(64, torch.zeros(3), generator=torch.Generator().manual_seed(0))
+    # float16 storage: close, not equal
+    torch.testing.assert_close(
+        back.log_prob(x, torch.zeros(3)), m.log_prob(x, torch.zeros(3)), rtol=1e-2, atol=5e-2
+    )
+    torch.save({"format": "something else"}, tmp_path / "bad.pt")
+    with pytest.raises(mace.InputError, match="path"):
+        AutoregressiveIK.load(tmp_path / "bad.pt")
 
 
 def test_density_integrates_to_one_in_1d() -> None:
@@ -67,7 +119,9 @@ def test_sampling_matches_log_prob() -> None:
         hist, edges = np.histogram(s.numpy()[:, 0], bins=40, range=(-1.0, 1.0), density=False)
         mids = torch.tensor((edges[:-1] + edges[1:]) / 2, dtype=torch.float32)[:, None]
         p = m.log_prob(mids, torch.zeros(3)).exp().numpy() * (edges[1] - edges[0])
-    np.testing.assert_allclose(hist / 200_000, p, atol=3e-3)
+    # the edge bins also hold the tail mass clipped onto the limits
+    np.testing.assert_allclose(hist[1:-1] / 200_000, p[1:-1], atol=3e-3)
+    assert hist[0] / 200_000 >= p[0] - 3e-3 and hist[-1] / 200_000 >= p[-1] - 3e-3
 
 
 def test_fit_learns_a_conditional_and_tune_runs() -> None:
@@ -103,4 +157,6 @@ def test_bad_arguments() -> None:
         m.sample(-1)
     with pytest.raises(mace.InputError, match="upper"):
         AutoregressiveIK([0.0, 1.0], [1.0, 0.5])
+    with pytest.raises(mace.InputError, match="min_std"):
+        AutoregressiveIK([0.0], [1.0], min_std=0.0)
     assert m.sample(0).shape == (0, 3)

@@ -7,8 +7,21 @@ all the weights.
 
 Joints are modelled in normalised coordinates ``u = 2 (q − lower) / (upper − lower) − 1``
 (the joint limits map to ±1); :meth:`AutoregressiveIK.log_prob` is the density of ``q``
-itself (the constant Jacobian of the map included). Samples are not clipped to the limits:
-a sample outside them is what the model says, and the arm checker marks it invalid.
+itself (the constant Jacobian of the map included). Per joint and component the MLP's raw
+outputs ``(logit, a, b)`` become
+
+* weight ``softmax(logits)``;
+* mean ``mean_range · tanh(a)`` with ``mean_range = 1.1``: the means stay within 1.1× the
+  joint range (a 5 % margin beyond each limit);
+* standard deviation ``σ_min + softplus(b)``, with ``σ_min = min_std · 2 / (upper − lower)``
+  — ``min_std = 0.0025`` rad in joint units — so no component collapses to a spike.
+
+Samples are clipped to the joint limits (``u`` to [−1, 1]; the clipped value is also what
+the later joints are conditioned on). :meth:`~AutoregressiveIK.log_prob` is the exact
+density of the *unclipped* mixture at ``q``: clipping only moves the rare tail mass beyond
+a limit (means are at most 5 % of the range outside it) onto the limit, so the tuning's
+elites — configurations within the limits — get their exact mixture log-likelihood, and the
+density integrates to 1 over the real line.
 
 A model is conditioned on one target at a time — :meth:`AutoregressiveIK.set_target` — so
 that it satisfies the :class:`mace.Model` protocol (``sample(n)``, ``log_prob(x)``,
@@ -31,10 +44,12 @@ from mace.errors import InputError
 if TYPE_CHECKING:
     from mace.robots import UrdfRobot
 
-__all__ = ["AutoregressiveIK", "ik_training_data"]
+__all__ = ["WEIGHTS_FORMAT", "AutoregressiveIK", "ik_training_data"]
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
-_LOG_STD_MIN, _LOG_STD_MAX = -7.0, 2.0
+
+#: Format tag of the exported weight files (:meth:`AutoregressiveIK.export`).
+WEIGHTS_FORMAT = "mace-autoregressive-ik/1"
 
 
 def _mlp(inputs: int, hidden: int, layers: int, outputs: int) -> nn.Sequential:
@@ -57,6 +72,9 @@ class AutoregressiveIK(nn.Module):
         hidden, layers: MLP width and number of hidden layers (the paper: 200, 5).
         cond_center, cond_scale: the condition is fed as ``(target − center) / scale``
             (e.g. the robot's base position and its reach).
+        min_std: smallest standard deviation of a component, in joint units (rad).
+        mean_range: component means are ``mean_range · tanh(·)`` in normalised units, i.e.
+            within ``mean_range`` × the joint range around its middle.
     """
 
     lower: Tensor
@@ -75,6 +93,8 @@ class AutoregressiveIK(nn.Module):
         layers: int = 5,
         cond_center: Sequence[float] | np.ndarray | Tensor | None = None,
         cond_scale: float = 1.0,
+        min_std: float = 0.0025,
+        mean_range: float = 1.1,
     ) -> None:
         super().__init__()
         lo = torch.as_tensor(np.asarray(lower, dtype=np.float64), dtype=torch.float32)
@@ -90,6 +110,13 @@ class AutoregressiveIK(nn.Module):
             raise InputError(f"layers: expected an integer ≥ 0, got {layers!r}")
         if not (math.isfinite(cond_scale) and cond_scale > 0):
             raise InputError(f"cond_scale: expected a positive number, got {cond_scale!r}")
+        for name, r in (("min_std", min_std), ("mean_range", mean_range)):
+            if (
+                isinstance(r, bool)
+                or not isinstance(r, (int, float))
+                or not (math.isfinite(r) and r > 0)
+            ):
+                raise InputError(f"{name}: expected a positive number, got {r!r}")
         center = (
             torch.zeros(cond_dim)
             if cond_center is None
@@ -102,6 +129,20 @@ class AutoregressiveIK(nn.Module):
         self.dof = int(lo.numel())
         self.cond_dim = cond_dim
         self.components = components
+        self.config: dict[str, Any] = {
+            "lower": lo.tolist(),
+            "upper": hi.tolist(),
+            "cond_dim": cond_dim,
+            "components": components,
+            "hidden": hidden,
+            "layers": layers,
+            "cond_center": center.tolist(),
+            "cond_scale": float(cond_scale),
+            "min_std": float(min_std),
+            "mean_range": float(mean_range),
+        }
+        self.mean_range = float(mean_range)
+        self.register_buffer("min_std_u", (float(min_std) * 2 / (hi - lo)).float())
         self.register_buffer("lower", lo)
         self.register_buffer("upper", hi)
         self.register_buffer("cond_center", center)
@@ -143,12 +184,13 @@ class AutoregressiveIK(nn.Module):
         return (c - self.cond_center) / self.cond_scale
 
     def _mixture(self, i: int, inp: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """log-weights, means and log-stds ``(n, K)`` of joint ``i`` (normalised units)."""
+        """log-weights, means and stds ``(n, K)`` of joint ``i`` (normalised units)."""
         out = self.nets[i](inp)
         k = self.components
-        logits, mu, log_std = out[:, :k], out[:, k : 2 * k], out[:, 2 * k :]
-        log_std = log_std.clamp(_LOG_STD_MIN, _LOG_STD_MAX)
-        return torch.log_softmax(logits, dim=1), mu, log_std
+        logits, a, b = out[:, :k], out[:, k : 2 * k], out[:, 2 * k :]
+        mu = self.mean_range * torch.tanh(a)
+        std = self.min_std_u[i] + nn.functional.softplus(b)
+        return torch.log_softmax(logits, dim=1), mu, std
 
     def _normalise(self, q: Tensor) -> Tensor:
         return 2 * (q - self.lower) / (self.upper - self.lower) - 1
@@ -168,9 +210,9 @@ class AutoregressiveIK(nn.Module):
         inp = self._condition(target, x.shape[0])
         total = torch.zeros(x.shape[0], device=x.device)
         for i in range(self.dof):
-            logw, mu, log_std = self._mixture(i, inp)
-            z = (u[:, i : i + 1] - mu) * torch.exp(-log_std)
-            comp = logw - 0.5 * z * z - log_std - _HALF_LOG_2PI
+            logw, mu, std = self._mixture(i, inp)
+            z = (u[:, i : i + 1] - mu) / std
+            comp = logw - 0.5 * z * z - torch.log(std) - _HALF_LOG_2PI
             total = total + torch.logsumexp(comp, dim=1)
             inp = torch.cat([inp, u[:, i : i + 1]], dim=1)
         return total + self._log_jacobian()
@@ -178,26 +220,86 @@ class AutoregressiveIK(nn.Module):
     def sample(
         self, n: int, target: Tensor | None = None, generator: torch.Generator | None = None
     ) -> Tensor:
-        """``n`` configurations ``(n, dof)`` drawn from ``p(q | target)``."""
+        """``n`` configurations ``(n, dof)`` drawn from ``p(q | target)``, clipped to the
+        joint limits (see the module docstring)."""
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise InputError(f"n: expected an integer ≥ 0, got {n!r}")
-        inp = self._condition(target, n)
-        us = []
+        with torch.no_grad():
+            return self._sample(n, target, generator)
+
+    def _sample(self, n: int, target: Tensor | None, generator: torch.Generator | None) -> Tensor:
+        cond = self._condition(target, n)
+        dev = cond.device
+        # all the random numbers at once: a uniform per joint for the component, a normal
+        # per joint for the offset
+        pick = torch.rand((n, self.dof), device=dev, generator=generator)
+        eps = torch.randn((n, self.dof), device=dev, generator=generator)
+        u = torch.empty((n, self.dof), device=dev, dtype=cond.dtype)
+        inp = torch.empty((n, self.cond_dim + self.dof), device=dev, dtype=cond.dtype)
+        inp[:, : self.cond_dim] = cond
         for i in range(self.dof):
-            logw, mu, log_std = self._mixture(i, inp)
-            k = torch.multinomial(logw.exp(), 1, generator=generator) if n else logw[:, :1].long()
-            m = mu.gather(1, k)
-            s = log_std.gather(1, k).exp()
-            eps = torch.randn(m.shape, device=m.device, generator=generator)
-            u = m + s * eps
-            us.append(u)
-            inp = torch.cat([inp, u], dim=1)
-        u = torch.cat(us, dim=1)
+            logw, mu, std = self._mixture(i, inp[:, : self.cond_dim + i])
+            # inverse-CDF pick of the component: k = #{cumulative weights below the uniform}
+            cdf = torch.cumsum(logw.exp(), dim=1)[:, :-1]
+            k = (pick[:, i : i + 1] > cdf).sum(dim=1, keepdim=True)
+            ui = (mu.gather(1, k) + std.gather(1, k) * eps[:, i : i + 1]).clamp_(-1.0, 1.0)
+            u[:, i : i + 1] = ui
+            inp[:, self.cond_dim + i : self.cond_dim + i + 1] = ui
         return self.lower + (u + 1) * (self.upper - self.lower) / 2
 
     def tunable_parameters(self) -> list[nn.Parameter]:
         """All the weights (the model's log-likelihood is exact)."""
         return list(self.parameters())
+
+    # ------------------------------------------------------------ weights
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> AutoregressiveIK:
+        """A fresh (untrained) model from :attr:`config`."""
+        return cls(**config)
+
+    def export(self, path: Any, metadata: dict[str, Any] | None = None) -> Any:
+        """Write compact float16 weights plus the config (format :data:`WEIGHTS_FORMAT`);
+        read back with :meth:`load`. Returns the path."""
+        from pathlib import Path
+
+        state = {
+            k: (v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu())
+            for k, v in self.state_dict().items()
+        }
+        payload = {
+            "format": WEIGHTS_FORMAT,
+            "config": self.config,
+            "state_dict": state,
+            "metadata": dict(metadata or {}),
+        }
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(payload, path)
+        return path
+
+    @classmethod
+    def load(cls, path: Any) -> AutoregressiveIK:
+        """A model from a file written by :meth:`export` (weights back in float32;
+        ``metadata`` attribute set from the file)."""
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
+            raise InputError(f"path: {path} is not a mace autoregressive-IK weights file")
+        m = cls.from_config(payload["config"])
+        raw = payload["state_dict"]
+        state = {k: v.float() if v.is_floating_point() else v for k, v in raw.items()}
+        # the buffers that derive from the config are recomputed in float32, not read back
+        derived = {"lower", "upper", "cond_center", "cond_scale", "min_std_u"}
+        for k in derived:
+            state.pop(k, None)
+        res = m.load_state_dict(state, strict=False)
+        if res.unexpected_keys or set(res.missing_keys) - derived:
+            raise InputError(
+                f"path: {path} does not match its config (missing "
+                f"{sorted(set(res.missing_keys) - derived)}, unexpected {res.unexpected_keys})"
+            )
+        m.metadata = dict(payload.get("metadata", {}))
+        return m
 
     # ------------------------------------------------------------ training
 
