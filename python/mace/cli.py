@@ -134,7 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _domain_commands() -> list:
     """``register(train_sub, eval_sub, demo_sub)`` functions of the domains' CLI modules."""
-    return []
+    from mace import cli_reach
+
+    return [cli_reach.register]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
