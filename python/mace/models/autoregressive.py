@@ -97,8 +97,17 @@ class AutoregressiveIK(nn.Module):
         mean_range: float = 1.1,
     ) -> None:
         super().__init__()
-        lo = torch.as_tensor(np.asarray(lower, dtype=np.float64), dtype=torch.float32)
-        hi = torch.as_tensor(np.asarray(upper, dtype=np.float64), dtype=torch.float32)
+        lo64 = np.asarray(lower, dtype=np.float64)
+        hi64 = np.asarray(upper, dtype=np.float64)
+        # float32 limits rounded inwards, so that a sample clipped to them is within the
+        # float64 limits too (what the arm checker compares against)
+        with np.errstate(invalid="ignore"):
+            lo32 = lo64.astype(np.float32)
+            hi32 = hi64.astype(np.float32)
+            lo32 = np.where(lo32 < lo64, np.nextafter(lo32, np.float32(np.inf)), lo32)
+            hi32 = np.where(hi32 > hi64, np.nextafter(hi32, np.float32(-np.inf)), hi32)
+        lo = torch.as_tensor(np.asarray(lo32, dtype=np.float32))
+        hi = torch.as_tensor(np.asarray(hi32, dtype=np.float32))
         if lo.ndim != 1 or lo.shape != hi.shape or lo.numel() == 0:
             raise InputError("upper: lower and upper must be 1-D of the same length")
         if not bool(torch.isfinite(lo).all() & torch.isfinite(hi).all() & (hi > lo).all()):
@@ -130,8 +139,8 @@ class AutoregressiveIK(nn.Module):
         self.cond_dim = cond_dim
         self.components = components
         self.config: dict[str, Any] = {
-            "lower": lo.tolist(),
-            "upper": hi.tolist(),
+            "lower": lo64.tolist(),
+            "upper": hi64.tolist(),
             "cond_dim": cond_dim,
             "components": components,
             "hidden": hidden,
@@ -245,7 +254,8 @@ class AutoregressiveIK(nn.Module):
             ui = (mu.gather(1, k) + std.gather(1, k) * eps[:, i : i + 1]).clamp_(-1.0, 1.0)
             u[:, i : i + 1] = ui
             inp[:, self.cond_dim + i : self.cond_dim + i + 1] = ui
-        return self.lower + (u + 1) * (self.upper - self.lower) / 2
+        q = self.lower + (u + 1) * (self.upper - self.lower) / 2
+        return torch.minimum(torch.maximum(q, self.lower), self.upper)
 
     def tunable_parameters(self) -> list[nn.Parameter]:
         """All the weights (the model's log-likelihood is exact)."""
