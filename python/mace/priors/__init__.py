@@ -8,6 +8,11 @@ name       model
 =========  ===================================================================================
 boxes      :class:`mace.models.LatentPriorVAE` over the point-cloud VAE trained on 10K
            procedural boxes (completion domain); reproduce with ``mace train boxes``.
+panda-ik   :class:`IKPrior`: the Panda's :class:`mace.models.AutoregressiveIK` trained on
+           collision-free ``(q, ee(q))`` pairs (inverse-kinematics domain);
+           ``load("panda-ik").given(target)`` is the tunable model for one target (base at
+           ``(−0.6, 0, 0)``, the scenes', unless ``base_position=`` says otherwise);
+           reproduce with ``mace train panda-ik``.
 =========  ===================================================================================
 
 Other modules register further priors with :func:`register`.
@@ -43,6 +48,7 @@ def load(name: str, **kwargs: Any) -> Any:
 
     ``load("boxes", proxy="latent" | "encoder")`` → :class:`mace.models.LatentPriorVAE`
     (frozen VAE, tunable latent prior starting at N(0, σ_z²)).
+    ``load("panda-ik", base_position=(−0.6, 0, 0))`` → :class:`IKPrior` (``.given(target)``).
     """
     try:
         loader = _LOADERS[name]
@@ -88,4 +94,82 @@ def _load_boxes(proxy: str = "latent", sigma: float | None = None) -> Any:
 
 register("boxes", _load_boxes)
 
-__all__ = ["WEIGHTS_DIR", "available", "load", "load_vae", "register"]
+
+@functools.cache
+def _read_ik_file(filename: str) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    import torch
+
+    from mace.models.autoregressive import WEIGHTS_FORMAT
+
+    path = WEIGHTS_DIR / filename
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} is missing; it ships with mace — reinstall, or rebuild it with "
+            "`mace train panda-ik`"
+        )
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
+        raise InputError(f"{path} is not a mace autoregressive-IK weights file")
+    return payload["config"], payload["state_dict"], payload.get("metadata", {})
+
+
+class IKPrior:
+    """The shipped inverse-kinematics prior: :meth:`given` makes the tunable model for one
+    end-effector target.
+
+    The weights were trained with the robot's base at the origin and condition on
+    ``target − base``, so they serve a base anywhere (no rotation).
+
+    Args:
+        filename: the weights file in :data:`WEIGHTS_DIR`.
+        base_position: world position of the robot's base the targets refer to (default
+            ``(−0.6, 0, 0)``: where :mod:`mace.tasks.scenes` place the Panda).
+    """
+
+    def __init__(
+        self, filename: str = "panda-ik.pt", base_position: Any = (-0.6, 0.0, 0.0)
+    ) -> None:
+        import numpy as np
+
+        base = np.asarray(base_position, dtype=np.float64)
+        if base.shape != (3,) or not np.all(np.isfinite(base)):
+            raise InputError(f"base_position: expected 3 finite numbers, got {base_position!r}")
+        self.base_position = tuple(float(v) for v in base)
+        self.filename = filename
+        config, _, metadata = _read_ik_file(filename)
+        self.config = dict(config)
+        self.metadata = dict(metadata)
+
+    def model(self) -> Any:
+        """A fresh :class:`~mace.models.AutoregressiveIK` with the shipped weights (float32,
+        all tunable), its condition centred on :attr:`base_position`, target unset (zeros)."""
+        from mace.models.autoregressive import AutoregressiveIK
+
+        config, state, metadata = _read_ik_file(self.filename)
+        trained_center = config.get("cond_center", [0.0, 0.0, 0.0])
+        center = [b + c for b, c in zip(self.base_position, trained_center, strict=True)]
+        m = AutoregressiveIK.from_config(dict(config, cond_center=center))
+        skip = {"lower", "upper", "cond_center", "cond_scale", "min_std_u", "target"}
+        weights = {k: v.float() for k, v in state.items() if k not in skip}
+        res = m.load_state_dict(weights, strict=False)
+        if res.unexpected_keys or set(res.missing_keys) - skip:
+            raise InputError(f"{self.filename} does not match its config")
+        m.metadata = dict(metadata)
+        return m
+
+    def given(self, target: Any) -> Any:
+        """A fresh tunable :class:`~mace.models.AutoregressiveIK` conditioned on
+        ``target`` ``(3,)`` (world frame, m): ``sample(n)`` draws configurations for it."""
+        return self.model().set_target(target)
+
+    def __repr__(self) -> str:
+        return f"IKPrior({self.filename!r}, base_position={self.base_position})"
+
+
+def _load_panda_ik(base_position: Any = (-0.6, 0.0, 0.0)) -> IKPrior:
+    return IKPrior("panda-ik.pt", base_position=base_position)
+
+
+register("panda-ik", _load_panda_ik)
+
+__all__ = ["WEIGHTS_DIR", "IKPrior", "available", "load", "load_vae", "register"]
