@@ -111,7 +111,20 @@ def _common(p: argparse.ArgumentParser) -> None:
         "--restarts", type=int, default=100, help="numerical solver restarts (default 100)"
     )
     p.add_argument("--seed", type=int, default=0, help="default 0")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (default 1: on a busy 2-core CPU two threads ran 3-6x slower)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _threads(args: argparse.Namespace) -> None:
+    import torch
+
+    if args.threads and args.threads > 0:
+        torch.set_num_threads(args.threads)
 
 
 def _add_eval(eval_sub: argparse._SubParsersAction) -> None:
@@ -134,6 +147,7 @@ def _add_eval(eval_sub: argparse._SubParsersAction) -> None:
 def _cmd_eval(args: argparse.Namespace) -> int:
     from mace.reach_eval import evaluate
 
+    _threads(args)
     evaluate(
         args.scene,
         steps=args.steps,
@@ -166,6 +180,7 @@ def _add_demo(demo_sub: argparse._SubParsersAction) -> None:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from mace.reach_eval import demo
 
+    _threads(args)
     demo(
         args.scene,
         args.out,
