@@ -18,7 +18,9 @@ Protocol (:func:`evaluate`, seed appendix B):
    within ``tol``, the total time.
 4. MACE + refinement (the paper's "MACE + MoveIt"): per batch of the tuned model, its
    ``refine_starts`` best collision-free samples are the solver's only starts; the time is
-   sampling + checking + solving.
+   sampling + checking + solving. When no start leads to a collision-free solution within
+   ``tol``, the batch's answer is the closer of the solver's best collision-free end point
+   and the batch's best sample (refinement never makes MACE's answer worse).
 
 A batch (or a solver run) without any collision-free answer counts in the "answers" row and
 is left out of the distance statistics.
@@ -69,7 +71,8 @@ class ReachEvaluation:
         scene: the scene's name.
         table: ``{column: {metric: value}}`` (columns prior, MACE, numerical, MACE+refine).
         result: the :class:`~mace.TuneResult` of the tuning.
-        tuning_time_s: wall time of ``mace.tune``.
+        tuning_time_s: wall time of ``mace.tune`` (``extras["tuning_cpu_s"]``: its CPU
+            time, all threads — the figure that does not depend on other jobs).
         best: ``(20, dof)`` the tuned model's best configuration of each batch (NaN rows for
             batches without a collision-free sample).
         prior_best: the same for the prior.
@@ -102,6 +105,7 @@ def _draw(
     """``batches`` batches from ``model``: each batch's ``keep`` best collision-free samples,
     their distances, the collision-free fraction and mean score of all samples, timings."""
     gen = torch.Generator().manual_seed(seed)
+    c0 = time.process_time()
     dists: list[float] = []
     tops: list[np.ndarray] = []
     free_total, score_total, n_total = 0, 0.0, 0
@@ -135,6 +139,7 @@ def _draw(
         "free_fraction": free_total / max(n_total, 1),
         "mean_score": score_total / max(n_total, 1),
         "time": t_sample + t_check,
+        "cpu": time.process_time() - c0,
         "t_sample": t_sample,
         "t_check": t_check,
         "per_batch": per_batch,
@@ -142,7 +147,7 @@ def _draw(
 
 
 def _row(
-    dist: list[float], tol: float, free: float, score: float, t: float, answers: int
+    dist: list[float], tol: float, free: float, score: float, t: float, cpu: float, answers: int
 ) -> dict[str, float]:
     mean, std = _stats(dist)
     n = len(dist)
@@ -155,7 +160,13 @@ def _row(
         "free frac (samples)": free,
         "mean score": score,
         "time (s)": t,
+        "cpu time (s)": cpu,
     }
+
+
+def _sampled_row(d: dict[str, Any], tol: float) -> dict[str, float]:
+    answers = sum(1 for x in d["dist"] if math.isfinite(x))
+    return _row(d["dist"], tol, d["free_fraction"], d["mean_score"], d["time"], d["cpu"], answers)
 
 
 def evaluate(
@@ -199,21 +210,25 @@ def evaluate(
     task = ReachTask.from_scene(sc)
     if prior is None:
         prior = priors.load("panda-ik", base_position=sc.robot.base_position).given(sc.target)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = mace.tune(prior, task, seed=seed, progress=progress, **schedule)
     tuning = time.perf_counter() - t0
+    tuning_cpu = time.process_time() - c0
 
     p = _draw(prior, task, batches, batch_size, seed + 1)
     m = _draw(result.model, task, batches, batch_size, seed + 1, keep=refine_starts)
 
     num_dist, num_ok, num_time = [], 0, 0.0
+    c0 = time.process_time()
     for i in range(batches):
         s = numerical_ik(sc.target, checker=task.checker, restarts=restarts, tol=tol, seed=seed + i)
         num_time += s.time_s
         num_dist.append(s.distance)
         num_ok += s.q is not None
+    num_cpu = time.process_time() - c0
 
     ref_dist, ref_ok, ref_time = [], 0, 0.0
+    c0 = time.process_time()
     for i in range(batches):
         starts = m["top"][i]
         starts = starts[np.all(np.isfinite(starts), axis=1)]
@@ -225,26 +240,23 @@ def evaluate(
             sc.target, checker=task.checker, restarts=len(starts), tol=tol, initial=starts
         )
         ref_time += s.time_s
-        ref_dist.append(s.distance)
-        ref_ok += s.q is not None
-
-    def answers(dist: list[float]) -> int:
-        return sum(1 for d in dist if math.isfinite(d))
+        # a failed refinement keeps the better of its free end point and the MACE sample
+        ref_dist.append(min(s.distance, m["dist"][i]))
+        ref_ok += 1
+    ref_cpu = time.process_time() - c0 + m["cpu"]
 
     table = {
-        "prior": _row(
-            p["dist"], tol, p["free_fraction"], p["mean_score"], p["time"], answers(p["dist"])
-        ),
-        "MACE": _row(
-            m["dist"], tol, m["free_fraction"], m["mean_score"], m["time"], answers(m["dist"])
-        ),
-        "numerical": _row(num_dist, tol, math.nan, math.nan, num_time, num_ok),
-        "MACE+refine": _row(ref_dist, tol, math.nan, math.nan, ref_time, ref_ok),
+        "prior": _sampled_row(p, tol),
+        "MACE": _sampled_row(m, tol),
+        "numerical": _row(num_dist, tol, math.nan, math.nan, num_time, num_cpu, num_ok),
+        "MACE+refine": _row(ref_dist, tol, math.nan, math.nan, ref_time, ref_cpu, ref_ok),
     }
     for col in table.values():
         col["tuning (s)"] = math.nan
-    table["MACE"]["tuning (s)"] = tuning
-    table["MACE+refine"]["tuning (s)"] = tuning
+        col["tuning cpu (s)"] = math.nan
+    for c in ("MACE", "MACE+refine"):
+        table[c]["tuning (s)"] = tuning
+        table[c]["tuning cpu (s)"] = tuning_cpu
     if verbose:
         s = schedule
         print_table(
@@ -261,7 +273,13 @@ def evaluate(
         tuning_time_s=tuning,
         best=m["top"][:, 0],
         prior_best=p["top"][:, 0],
-        extras={"prior": p, "posterior": m, "schedule": schedule, "timings": result.timings},
+        extras={
+            "prior": p,
+            "posterior": m,
+            "schedule": schedule,
+            "timings": result.timings,
+            "tuning_cpu_s": tuning_cpu,
+        },
     )
 
 

@@ -1,0 +1,182 @@
+"""The IK domain end to end: the shipped panda-ik prior, the numerical baseline, tuning in
+the wall scene, evaluation and the demo CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import mace
+from mace import priors
+from mace.baselines import numerical_ik
+from mace.collision import ArmChecker
+from mace.models import AutoregressiveIK
+from mace.reach_eval import evaluate, get_scene
+from mace.robots import Panda
+from mace.tasks import ReachTask, scenes
+
+BASE = scenes.BASE_POSITION
+
+
+def _free_targets(n: int, seed: int, base=BASE) -> np.ndarray:
+    """End-effector positions of random collision-free configurations (no obstacles)."""
+    robot = Panda(base_position=base)
+    q = robot.random_configurations(20 * n, seed=seed)
+    collides, ee = ArmChecker(robot).check(q)
+    return np.asarray(ee)[~np.asarray(collides)][:n]
+
+
+def test_shipped_prior_loads_and_given_makes_independent_models() -> None:
+    prior = priors.load("panda-ik")
+    assert "panda-ik" in priors.available()
+    assert prior.base_position == BASE
+    a = prior.given([0.0, 0.1, 0.4])
+    b = prior.given([0.1, 0.0, 0.5])
+    assert isinstance(a, AutoregressiveIK)
+    assert not torch.equal(a.target, b.target)
+    assert len(a.tunable_parameters()) == len(list(a.parameters())) > 0
+    assert all(p.requires_grad for p in a.tunable_parameters())
+    assert all(p.dtype == torch.float32 for p in a.parameters())
+    with torch.no_grad():
+        a.nets[0][0].weight.add_(1.0)
+    assert not torch.equal(a.nets[0][0].weight, b.nets[0][0].weight)
+    c = prior.given([0.0, 0.1, 0.4])
+    assert not torch.equal(a.nets[0][0].weight, c.nets[0][0].weight)
+    assert torch.equal(b.nets[0][0].weight, c.nets[0][0].weight)
+    with pytest.raises(mace.InputError, match="target"):
+        prior.given([0.0, float("nan"), 0.4])
+    with pytest.raises(mace.InputError, match="base_position"):
+        priors.load("panda-ik", base_position=(0.0, 0.0))
+
+
+# Measured on the shipped weights (scripts/panda_ik_training.md): the median end-effector
+# error of prior samples for reachable obstacle-free targets is 0.082 m (8 targets x 256
+# samples, any base; 90th percentile 0.29 m, best 3 mm); the bound leaves room for other seeds.
+MEDIAN_BOUND = 0.12
+
+
+@pytest.mark.parametrize("base", [BASE, (0.0, 0.0, 0.0), (0.3, -0.2, 0.0)])
+def test_shipped_prior_reaches_obstacle_free_targets(base) -> None:
+    targets = _free_targets(8, seed=11, base=base)
+    prior = priors.load("panda-ik", base_position=base)
+    robot = Panda(base_position=base)
+    errors = []
+    for t in targets:
+        m = prior.given(t)
+        q = m.sample(256, generator=torch.Generator().manual_seed(0))
+        assert bool((q >= m.lower).all() and (q <= m.upper).all())
+        assert bool(np.all(robot.within_limits(q.double().numpy())))
+        errors.append(np.linalg.norm(np.asarray(robot.ee(q.double().numpy())) - t, axis=1))
+    median = float(np.median(np.concatenate(errors)))
+    assert median < MEDIAN_BOUND, median
+
+
+def test_numerical_ik_solves_a_free_target() -> None:
+    robot = Panda(base_position=BASE)
+    target = _free_targets(1, seed=3)[0]
+    sol = numerical_ik(target, [], robot, restarts=20, tol=1e-3, seed=0)
+    assert sol.success and sol.q is not None
+    assert sol.distance <= 1e-3
+    assert 1 <= sol.tries <= 20 and sol.time_s > 0
+    ee = np.asarray(robot.ee(sol.q[None]))[0]
+    assert np.linalg.norm(ee - target) == pytest.approx(sol.distance, abs=1e-9)
+    assert not bool(ArmChecker(robot).check(sol.q[None])[0][0])
+    # a given start that already solves it is used first
+    again = numerical_ik(target, [], robot, restarts=1, initial=sol.q, seed=5)
+    assert again.success and again.tries == 1
+
+
+def test_numerical_ik_reports_failure_for_an_unreachable_target() -> None:
+    sol = numerical_ik([3.0, 0.0, 0.5], [], restarts=4, iterations=30, seed=0)
+    assert not sol.success and sol.tries == 4 and sol.distance > 1.0
+
+
+def test_numerical_ik_bad_input() -> None:
+    with pytest.raises(mace.InputError, match="target"):
+        numerical_ik([0.0, 0.0], [])
+    with pytest.raises(mace.InputError, match="target"):
+        numerical_ik([0.0, np.inf, 0.3], [])
+    with pytest.raises(mace.InputError, match="restarts"):
+        numerical_ik([0.0, 0.0, 0.3], [], restarts=0)
+    with pytest.raises(mace.InputError, match="tol"):
+        numerical_ik([0.0, 0.0, 0.3], [], tol=-1.0)
+    with pytest.raises(mace.InputError, match="initial"):
+        numerical_ik([0.0, 0.0, 0.3], [], initial=np.zeros((2, 6)))
+    with pytest.raises(mace.InputError, match="initial"):
+        numerical_ik([0.0, 0.0, 0.3], [], initial=np.full((1, 7), np.nan))
+    assert issubclass(mace.InputError, ValueError)
+
+
+def _collision_rate(model: AutoregressiveIK, task: ReachTask, n: int = 2048) -> float:
+    q = model.sample(n, generator=torch.Generator().manual_seed(123))
+    return float(np.mean(np.asarray(task.check(q.double().numpy()).collides)))
+
+
+def test_short_tuning_lowers_the_collision_rate_in_the_wall_scene() -> None:
+    scene = scenes.wall()
+    task = ReachTask.from_scene(scene)
+    prior = priors.load("panda-ik").given(scene.target)
+    res = mace.tune(
+        prior,
+        task,
+        steps=40,
+        samples=128,
+        resample_every=4,
+        quantile=1 / 16,
+        lr=3e-4,
+        seed=0,
+        progress=False,
+    )
+    before, after = _collision_rate(prior, task), _collision_rate(res.model, task)
+    # measured: 0.98 -> 0.52
+    assert after < before - 0.2, (before, after)
+
+
+def test_get_scene() -> None:
+    assert get_scene("box").name == "open_box"
+    with pytest.raises(mace.InputError, match="scene"):
+        get_scene("shelf")
+
+
+def test_evaluate_runs_the_protocol_on_a_tiny_budget(capsys) -> None:
+    ev = evaluate(
+        "window", steps=8, batches=2, batch_size=256, restarts=2, refine_starts=2, progress=False
+    )
+    assert set(ev.table) == {"prior", "MACE", "numerical", "MACE+refine"}
+    for col in ev.table.values():
+        assert 0.0 <= col["answers (frac)"] <= 1.0
+        assert col["time (s)"] > 0
+    assert 0.0 <= ev.table["MACE"]["free frac (samples)"] <= 1.0
+    assert ev.best.shape == (2, 7)
+    assert len(ev.result.history) == 8
+    assert "MACE+refine" in capsys.readouterr().out
+    with pytest.raises(mace.InputError, match="batches"):
+        evaluate("wall", steps=1, batches=0)
+
+
+def test_demo_reach_cli_writes_figures(tmp_path) -> None:
+    from mace.cli import main
+
+    rc = main(
+        [
+            "demo",
+            "reach",
+            "--scene",
+            "box",
+            "--steps",
+            "4",
+            "--batches",
+            "1",
+            "--batch-size",
+            "256",
+            "--restarts",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["box_posterior.png", "box_prior.png", "box_scores.png"]
