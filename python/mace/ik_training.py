@@ -14,9 +14,12 @@ log-likelihood of the minibatch; Adam with a linear warm-up and a cosine decay o
 rate to ``lr · final_lr_fraction``. The held-out mean log-likelihood (nats per configuration,
 of ``q`` in radians) is measured on pairs generated with another seed.
 
-CPU budget: one step at batch 2048 costs ≈ 0.23 s with one torch thread (forward + backward
-of the 7 MLPs), so 5000 steps take ≈ 20 minutes and see ≈ 10M pairs — the paper's data size.
-The shipped run is written down in ``scripts/panda_ik_training.md``.
+CPU budget: one step at batch 2048 costs ≈ 0.23 s with one torch thread on a quiet core
+(forward + backward of the 7 MLPs) and ≈ 0.5 s on the shared 2-core machine the shipped
+prior was trained on: its 2800 steps (5.7M pairs seen out of 4M generated; the paper used 10M
+points) took 22 minutes and reached a held-out mean log-likelihood of −2.455 nats (a uniform
+distribution over the limits: −10.9). The run is written down in
+``scripts/panda_ik_training.md``.
 """
 
 from __future__ import annotations
@@ -77,7 +80,7 @@ class IKTrainConfig:
     n_train: int = 4_000_000
     n_heldout: int = 100_000
     batch_size: int = 2048
-    iterations: int = 5000
+    iterations: int = 2800
     lr: float = 1e-3
     warmup: int = 100
     final_lr_fraction: float = 0.01
