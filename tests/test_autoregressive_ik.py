@@ -22,12 +22,28 @@ def _small(dof: int = 3, **kw) -> AutoregressiveIK:
 
 def test_paper_architecture() -> None:
     m = AutoregressiveIK.for_robot(Panda(), reach=0.9)
-    assert len(m.nets) == 7
-    linears = [x for x in m.nets[3] if isinstance(x, torch.nn.Linear)]
-    assert [lin.out_features for lin in linears] == [200] * 5 + [6]
-    assert linears[0].in_features == 3 + 3
-    assert sum(isinstance(x, torch.nn.LeakyReLU) for x in m.nets[0]) == 5
-    assert len(m.tunable_parameters()) == len(list(m.parameters()))
+    ws = list(m.mlp.weights)
+    # 7 nets: 5 hidden layers of 200, then 3 outputs x 2 components; net i sees 3 + i inputs
+    assert [tuple(w.shape) for w in ws] == [(7, 9, 200)] + [(7, 200, 200)] * 4 + [(7, 200, 6)]
+    assert m.mlp.inputs == [3, 4, 5, 6, 7, 8, 9]
+    assert bool((ws[0][3, 6:] == 0).all()) and bool((ws[0][3, :6] != 0).any())
+    assert len(m.tunable_parameters()) == len(list(m.parameters())) == 12
+    # the stacked evaluation equals the nets one by one
+    x = torch.randn(5, 9)
+    allout = m.mlp.forward_all(
+        x[None].expand(7, 5, 9) * (torch.arange(9) < torch.arange(3, 10)[:, None])[:, None]
+    )
+    for i in range(7):
+        torch.testing.assert_close(allout[i], m.net_output(i, x[:, : 3 + i]), rtol=1e-5, atol=1e-5)
+
+
+def test_masked_first_layer_weights_get_no_gradient() -> None:
+    m = _small(dof=3)
+    loss = -m.log_prob(torch.rand(16, 3), torch.zeros(3)).mean()
+    loss.backward()
+    g = m.mlp.weights[0].grad
+    assert bool((g[0, 3:] == 0).all()) and bool((g[1, 4:] == 0).all())
+    assert bool((g[2] != 0).any())
 
 
 def test_log_prob_is_the_mixture_density() -> None:
@@ -40,7 +56,7 @@ def test_log_prob_is_the_mixture_density() -> None:
     inp = target.expand(2, 3)
     want = torch.zeros(2)
     for i in range(2):
-        out = m.nets[i](inp)
+        out = m.net_output(i, inp)
         w = torch.softmax(out[:, :2], 1)
         mu = 1.1 * torch.tanh(out[:, 2:4])
         min_std = 0.0025 * 2 / (m.upper[i] - m.lower[i])
@@ -57,13 +73,12 @@ def test_log_prob_is_the_mixture_density() -> None:
 def _push_last_layer(m: AutoregressiveIK, mean: float, std: float) -> None:
     """Make every joint's mixture output constant raw values (zero weights)."""
     with torch.no_grad():
-        for net in m.nets:
-            last = net[-1]
-            last.weight.zero_()
-            k = m.components
-            last.bias[:k] = 0.0
-            last.bias[k : 2 * k] = mean
-            last.bias[2 * k :] = std
+        w, b = m.mlp.weights[-1], m.mlp.biases[-1]
+        w.zero_()
+        k = m.components
+        b[..., :k] = 0.0
+        b[..., k : 2 * k] = mean
+        b[..., 2 * k :] = std
 
 
 def test_means_are_bounded_and_std_has_a_floor() -> None:

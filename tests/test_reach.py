@@ -39,11 +39,11 @@ def test_shipped_prior_loads_and_given_makes_independent_models() -> None:
     assert all(p.requires_grad for p in a.tunable_parameters())
     assert all(p.dtype == torch.float32 for p in a.parameters())
     with torch.no_grad():
-        a.nets[0][0].weight.add_(1.0)
-    assert not torch.equal(a.nets[0][0].weight, b.nets[0][0].weight)
+        a.mlp.weights[0].add_(1.0)
+    assert not torch.equal(a.mlp.weights[0], b.mlp.weights[0])
     c = prior.given([0.0, 0.1, 0.4])
-    assert not torch.equal(a.nets[0][0].weight, c.nets[0][0].weight)
-    assert torch.equal(b.nets[0][0].weight, c.nets[0][0].weight)
+    assert not torch.equal(a.mlp.weights[0], c.mlp.weights[0])
+    assert torch.equal(b.mlp.weights[0], c.mlp.weights[0])
     with pytest.raises(mace.InputError, match="target"):
         prior.given([0.0, float("nan"), 0.4])
     with pytest.raises(mace.InputError, match="base_position"):

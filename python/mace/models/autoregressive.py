@@ -44,7 +44,7 @@ from mace.errors import InputError
 if TYPE_CHECKING:
     from mace.robots import UrdfRobot
 
-__all__ = ["WEIGHTS_FORMAT", "AutoregressiveIK", "ik_training_data"]
+__all__ = ["WEIGHTS_FORMAT", "AutoregressiveIK", "StackedMLP", "ik_training_data"]
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -52,14 +52,54 @@ _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 WEIGHTS_FORMAT = "mace-autoregressive-ik/1"
 
 
-def _mlp(inputs: int, hidden: int, layers: int, outputs: int) -> nn.Sequential:
-    mods: list[nn.Module] = []
-    width = inputs
-    for _ in range(layers):
-        mods += [nn.Linear(width, hidden), nn.LeakyReLU()]
-        width = hidden
-    mods.append(nn.Linear(width, outputs))
-    return nn.Sequential(*mods)
+class StackedMLP(nn.Module):
+    """``J`` MLPs of the same shape evaluated together: net ``j`` takes ``inputs[j]`` inputs
+    (``≤ max(inputs)``), has ``layers`` hidden layers of ``hidden`` LeakyReLU units and
+    ``outputs`` outputs. Weights are stacked ``(J, fan_in, fan_out)`` so that all nets run as
+    one batched matrix product per layer (:meth:`forward_all`, used by the log-likelihood and
+    its gradient) — 6 kernels instead of 42 for the paper's 7 nets, and 12 parameter tensors
+    for the optimiser instead of 84. The first layer's rows beyond a net's own inputs are zero
+    and are always fed zeros, so they get zero gradients and never change.
+    Initialisation as ``nn.Linear`` (uniform in ±1/√fan_in, fan_in the net's own).
+    """
+
+    def __init__(self, inputs: Sequence[int], hidden: int, layers: int, outputs: int) -> None:
+        super().__init__()
+        self.inputs = [int(i) for i in inputs]
+        j = len(self.inputs)
+        sizes = [max(self.inputs)] + [hidden] * layers + [outputs]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        own = torch.tensor(self.inputs, dtype=torch.float32)
+        for k in range(len(sizes) - 1):
+            fan_in = own if k == 0 else torch.full((j,), float(sizes[k]))
+            bound = (1.0 / fan_in.sqrt())[:, None, None]
+            w = (torch.rand(j, sizes[k], sizes[k + 1]) * 2 - 1) * bound
+            if k == 0:
+                rows = torch.arange(sizes[0])[None, :, None]
+                w = w * (rows < own[:, None, None]).float()
+            b = (torch.rand(j, 1, sizes[k + 1]) * 2 - 1) * bound
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(b))
+
+    def forward_all(self, x: Tensor) -> Tensor:
+        """``x`` ``(J, n, max(inputs))`` (zeros beyond each net's inputs) → ``(J, n, outputs)``."""
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if k < last:
+                x = nn.functional.leaky_relu(x)
+        return x
+
+    def forward_one(self, j: int, x: Tensor) -> Tensor:
+        """Net ``j`` alone: ``x`` ``(n, inputs[j])`` → ``(n, outputs)``."""
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            wj = w[j, : x.shape[1]] if k == 0 else w[j]
+            x = torch.addmm(b[j], x, wj)
+            if k < last:
+                x = nn.functional.leaky_relu(x)
+        return x
 
 
 class AutoregressiveIK(nn.Module):
@@ -157,8 +197,9 @@ class AutoregressiveIK(nn.Module):
         self.register_buffer("cond_center", center)
         self.register_buffer("cond_scale", torch.tensor(float(cond_scale)))
         self.register_buffer("target", torch.zeros(cond_dim))
-        self.nets = nn.ModuleList(
-            _mlp(cond_dim + i, hidden, layers, 3 * components) for i in range(self.dof)
+        #: the per-joint MLPs (joint i: the condition and joints 1..i-1 → 3K raw outputs)
+        self.mlp = StackedMLP(
+            [cond_dim + i for i in range(self.dof)], hidden, layers, 3 * components
         )
 
     @classmethod
@@ -192,14 +233,21 @@ class AutoregressiveIK(nn.Module):
                 )
         return (c - self.cond_center) / self.cond_scale
 
+    def net_output(self, i: int, inp: Tensor) -> Tensor:
+        """Raw outputs ``(n, 3K)`` (logits, mean and std pre-activations) of joint ``i``'s
+        MLP for inputs ``(n, cond_dim + i)`` (normalised condition, normalised joints)."""
+        return self.mlp.forward_one(i, inp)
+
+    def _activate(self, out: Tensor, min_std: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        k = self.components
+        logits, a, b = out[..., :k], out[..., k : 2 * k], out[..., 2 * k :]
+        mu = self.mean_range * torch.tanh(a)
+        std = min_std + nn.functional.softplus(b)
+        return torch.log_softmax(logits, dim=-1), mu, std
+
     def _mixture(self, i: int, inp: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """log-weights, means and stds ``(n, K)`` of joint ``i`` (normalised units)."""
-        out = self.nets[i](inp)
-        k = self.components
-        logits, a, b = out[:, :k], out[:, k : 2 * k], out[:, 2 * k :]
-        mu = self.mean_range * torch.tanh(a)
-        std = self.min_std_u[i] + nn.functional.softplus(b)
-        return torch.log_softmax(logits, dim=1), mu, std
+        return self._activate(self.net_output(i, inp), self.min_std_u[i])
 
     def _normalise(self, q: Tensor) -> Tensor:
         return 2 * (q - self.lower) / (self.upper - self.lower) - 1
@@ -215,16 +263,17 @@ class AutoregressiveIK(nn.Module):
             shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
             raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
         x = x.to(device=self.lower.device, dtype=torch.float32)
+        n, d = x.shape
         u = self._normalise(x)
-        inp = self._condition(target, x.shape[0])
-        total = torch.zeros(x.shape[0], device=x.device)
-        for i in range(self.dof):
-            logw, mu, std = self._mixture(i, inp)
-            z = (u[:, i : i + 1] - mu) / std
-            comp = logw - 0.5 * z * z - torch.log(std) - _HALF_LOG_2PI
-            total = total + torch.logsumexp(comp, dim=1)
-            inp = torch.cat([inp, u[:, i : i + 1]], dim=1)
-        return total + self._log_jacobian()
+        cond = self._condition(target, n)
+        # all nets at once: net i sees the condition and u_1..u_{i-1} (later joints zeroed)
+        mask = torch.tril(torch.ones(d, d - 1, device=x.device), diagonal=-1)  # (J, J-1)
+        prev = u[None, :, : d - 1] * mask[:, None, :]  # (J, n, J-1)
+        inp = torch.cat([cond[None].expand(d, n, self.cond_dim), prev], dim=2)
+        logw, mu, std = self._activate(self.mlp.forward_all(inp), self.min_std_u[:, None, None])
+        z = (u.T[:, :, None] - mu) / std  # (J, n, K)
+        comp = logw - 0.5 * z * z - torch.log(std) - _HALF_LOG_2PI
+        return torch.logsumexp(comp, dim=2).sum(dim=0) + self._log_jacobian()
 
     def sample(
         self, n: int, target: Tensor | None = None, generator: torch.Generator | None = None
