@@ -588,7 +588,7 @@ class _Loop:
     def run(self) -> None:
         from tqdm.auto import tqdm
 
-        opt = torch.optim.Adam(self.params, lr=self.lr) if self.method != "best" else None
+        opt = _adam(self.params, self.lr) if self.method != "best" else None
         perm_gen = torch.Generator().manual_seed(_derived_seed(self.seed, 1))
         next_bar = 0.0  # perf_counter time of the next progress-bar refresh
         nan_loss = torch.tensor(float("nan"), dtype=torch.float64)
@@ -825,6 +825,18 @@ class _BestBuffer:
 # --------------------------------------------------------------------------------------------
 # Helpers
 # --------------------------------------------------------------------------------------------
+
+
+def _adam(params: list[Tensor], lr: float) -> torch.optim.Optimizer:
+    """Adam, fused (one kernel for all parameters) where torch supports it for these
+    tensors: on the CPU it is ~10x faster than the per-tensor loop for a model of ~1M
+    weights (the IK prior: 2 ms instead of 20 ms a step), which dominated the IK tunings."""
+    if params and all(p.is_floating_point() for p in params):
+        try:
+            return torch.optim.Adam(params, lr=lr, fused=True)
+        except (RuntimeError, TypeError, ValueError):
+            pass
+    return torch.optim.Adam(params, lr=lr)
 
 
 def _qualname(obj: Any) -> str:
