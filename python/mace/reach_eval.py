@@ -307,7 +307,7 @@ def plot_arms(
     target: Any = None,
     title: str = "",
     ncols: int = 2,
-    view: tuple[float, float] = (20.0, -60.0),
+    view: tuple[float, float] = (20.0, -110.0),
 ) -> tuple[Any, Any]:
     """The arm in each configuration of ``configs`` ``(n, dof)`` as its collision capsules
     (segments drawn as thick lines, width ∝ radius), the checker's boxes, the target (red).
@@ -334,7 +334,7 @@ def plot_arms(
     center = (lo + hi) / 2
     half = max(float((hi - lo).max()) / 2 + 0.3, 0.5)
     center[2] = max(center[2], half)  # the floor at the bottom
-    points_per_m = 72 * 3.0 / (2 * half)  # about 3 inches of axes per cube edge
+    points_per_m = 0.45 * 72 * 3.0 / (2 * half)  # ~3 inches per cube edge, shrunk by the 3D view
     for i in range(n):
         ax = fig.add_subplot(nrows, min(n, ncols), i + 1, projection="3d")
         for box in checker.obstacles:
