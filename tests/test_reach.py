@@ -180,3 +180,40 @@ def test_demo_reach_cli_writes_figures(tmp_path) -> None:
     assert rc == 0
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == ["box_posterior.png", "box_prior.png", "box_scores.png"]
+
+
+def test_train_ik_checkpoints_resumes_and_exports(tmp_path) -> None:
+    from mace.ik_training import IKTrainConfig, learning_rate, train_ik
+
+    cfg = IKTrainConfig(
+        n_train=3000,
+        n_heldout=500,
+        batch_size=64,
+        iterations=6,
+        warmup=2,
+        hidden=16,
+        layers=1,
+        log_every=3,
+    )
+    lines: list[str] = []
+    first = train_ik(cfg, tmp_path, progress=False, log=lines.append)
+    assert len(first.history) == 6 and first.heldout_log_likelihood is not None
+    assert any("held-out" in line for line in lines)
+    more = train_ik(
+        IKTrainConfig(**{**cfg.__dict__, "iterations": 9}),
+        tmp_path,
+        resume=True,
+        progress=False,
+        log=lines.append,
+    )
+    assert len(more.history) == 9 and more.history[:6] == first.history
+    m = AutoregressiveIK.load(tmp_path / "panda-ik.pt")
+    assert m.metadata["iterations_done"] == 9
+    assert m.sample(4, torch.zeros(3)).shape == (4, 7)
+    assert learning_rate(cfg, 0) == pytest.approx(cfg.lr / 2)
+    assert learning_rate(cfg, cfg.iterations) == pytest.approx(cfg.lr * cfg.final_lr_fraction)
+    with pytest.raises(mace.InputError, match="batch_size"):
+        train_ik(IKTrainConfig(batch_size=0), None, progress=False)
+    with pytest.raises(mace.InputError, match="cannot resume"):
+        other = IKTrainConfig(**{**cfg.__dict__, "lr": 0.1})
+        train_ik(other, tmp_path, resume=True, progress=False)
