@@ -22,12 +22,28 @@ def _small(dof: int = 3, **kw) -> AutoregressiveIK:
 
 def test_paper_architecture() -> None:
     m = AutoregressiveIK.for_robot(Panda(), reach=0.9)
-    assert len(m.nets) == 7
-    linears = [x for x in m.nets[3] if isinstance(x, torch.nn.Linear)]
-    assert [lin.out_features for lin in linears] == [200] * 5 + [6]
-    assert linears[0].in_features == 3 + 3
-    assert sum(isinstance(x, torch.nn.LeakyReLU) for x in m.nets[0]) == 5
-    assert len(m.tunable_parameters()) == len(list(m.parameters()))
+    ws = list(m.mlp.weights)
+    # 7 nets: 5 hidden layers of 200, then 3 outputs x 2 components; net i sees 3 + i inputs
+    assert [tuple(w.shape) for w in ws] == [(7, 9, 200)] + [(7, 200, 200)] * 4 + [(7, 200, 6)]
+    assert m.mlp.inputs == [3, 4, 5, 6, 7, 8, 9]
+    assert bool((ws[0][3, 6:] == 0).all()) and bool((ws[0][3, :6] != 0).any())
+    assert len(m.tunable_parameters()) == len(list(m.parameters())) == 12
+    # the stacked evaluation equals the nets one by one
+    x = torch.randn(5, 9)
+    allout = m.mlp.forward_all(
+        x[None].expand(7, 5, 9) * (torch.arange(9) < torch.arange(3, 10)[:, None])[:, None]
+    )
+    for i in range(7):
+        torch.testing.assert_close(allout[i], m.net_output(i, x[:, : 3 + i]), rtol=1e-5, atol=1e-5)
+
+
+def test_masked_first_layer_weights_get_no_gradient() -> None:
+    m = _small(dof=3)
+    loss = -m.log_prob(torch.rand(16, 3), torch.zeros(3)).mean()
+    loss.backward()
+    g = m.mlp.weights[0].grad
+    assert bool((g[0, 3:] == 0).all()) and bool((g[1, 4:] == 0).all())
+    assert bool((g[2] != 0).any())
 
 
 def test_log_prob_is_the_mixture_density() -> None:
@@ -40,9 +56,11 @@ def test_log_prob_is_the_mixture_density() -> None:
     inp = target.expand(2, 3)
     want = torch.zeros(2)
     for i in range(2):
-        out = m.nets[i](inp)
+        out = m.net_output(i, inp)
         w = torch.softmax(out[:, :2], 1)
-        mu, s = out[:, 2:4], out[:, 4:].clamp(-7, 2).exp()
+        mu = 1.1 * torch.tanh(out[:, 2:4])
+        min_std = 0.0025 * 2 / (m.upper[i] - m.lower[i])
+        s = min_std + torch.nn.functional.softplus(out[:, 4:])
         dens = (
             w * torch.exp(-0.5 * ((u[:, i : i + 1] - mu) / s) ** 2) / (s * math.sqrt(2 * math.pi))
         ).sum(1)
@@ -50,6 +68,55 @@ def test_log_prob_is_the_mixture_density() -> None:
         inp = torch.cat([inp, u[:, i : i + 1]], 1)
     want += torch.log(2 / (m.upper - m.lower)).sum()
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+
+
+def _push_last_layer(m: AutoregressiveIK, mean: float, std: float) -> None:
+    """Make every joint's mixture output constant raw values (zero weights)."""
+    with torch.no_grad():
+        w, b = m.mlp.weights[-1], m.mlp.biases[-1]
+        w.zero_()
+        k = m.components
+        b[..., :k] = 0.0
+        b[..., k : 2 * k] = mean
+        b[..., 2 * k :] = std
+
+
+def test_means_are_bounded_and_std_has_a_floor() -> None:
+    m = _small(dof=2)
+    # raw mean +50 -> tanh saturates at 1.1 (normalised); raw std -50 -> softplus ~ 0
+    _push_last_layer(m, 50.0, -50.0)
+    with torch.no_grad():
+        _, mu, std = m._mixture(0, torch.zeros(1, 3))
+    torch.testing.assert_close(mu, torch.full_like(mu, 1.1))
+    want = 0.0025 * 2 / float(m.upper[0] - m.lower[0])
+    torch.testing.assert_close(std, torch.full_like(std, want))
+    # in joint units: the smallest std is 0.0025 (rad)
+    assert float(std[0, 0]) * float(m.upper[0] - m.lower[0]) / 2 == pytest.approx(0.0025)
+
+
+def test_samples_respect_the_limits() -> None:
+    m = _small(dof=3)
+    _push_last_layer(m, 50.0, 0.0)  # means 5 % beyond the upper limits, wide components
+    with torch.no_grad():
+        x = m.sample(5000, torch.zeros(3), generator=torch.Generator().manual_seed(0))
+    assert bool((x >= m.lower).all() and (x <= m.upper).all())
+    assert bool((x == m.upper).any())  # the tail beyond the limit is clipped onto it
+    assert torch.isfinite(m.log_prob(x, torch.zeros(3))).all()
+
+
+def test_export_and_load_round_trip(tmp_path) -> None:
+    m = _small(dof=3, cond_center=[0.1, 0.2, 0.3])
+    path = m.export(tmp_path / "ik.pt", metadata={"note": "x"})
+    back = AutoregressiveIK.load(path)
+    assert back.metadata == {"note": "x"}
+    x = m.sample(64, torch.zeros(3), generator=torch.Generator().manual_seed(0))
+    # float16 storage: close, not equal
+    torch.testing.assert_close(
+        back.log_prob(x, torch.zeros(3)), m.log_prob(x, torch.zeros(3)), rtol=1e-2, atol=5e-2
+    )
+    torch.save({"format": "something else"}, tmp_path / "bad.pt")
+    with pytest.raises(mace.InputError, match="path"):
+        AutoregressiveIK.load(tmp_path / "bad.pt")
 
 
 def test_density_integrates_to_one_in_1d() -> None:
@@ -67,7 +134,9 @@ def test_sampling_matches_log_prob() -> None:
         hist, edges = np.histogram(s.numpy()[:, 0], bins=40, range=(-1.0, 1.0), density=False)
         mids = torch.tensor((edges[:-1] + edges[1:]) / 2, dtype=torch.float32)[:, None]
         p = m.log_prob(mids, torch.zeros(3)).exp().numpy() * (edges[1] - edges[0])
-    np.testing.assert_allclose(hist / 200_000, p, atol=3e-3)
+    # the edge bins also hold the tail mass clipped onto the limits
+    np.testing.assert_allclose(hist[1:-1] / 200_000, p[1:-1], atol=3e-3)
+    assert hist[0] / 200_000 >= p[0] - 3e-3 and hist[-1] / 200_000 >= p[-1] - 3e-3
 
 
 def test_fit_learns_a_conditional_and_tune_runs() -> None:
@@ -103,4 +172,6 @@ def test_bad_arguments() -> None:
         m.sample(-1)
     with pytest.raises(mace.InputError, match="upper"):
         AutoregressiveIK([0.0, 1.0], [1.0, 0.5])
+    with pytest.raises(mace.InputError, match="min_std"):
+        AutoregressiveIK([0.0], [1.0], min_std=0.0)
     assert m.sample(0).shape == (0, 3)

@@ -163,9 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _domain_commands() -> list:
     """``register(train_sub, eval_sub, demo_sub)`` functions of the domains' CLI modules."""
-    from mace import cli_grasp
+    from mace import cli_grasp, cli_reach
 
-    return [cli_grasp.register]
+    return [cli_grasp.register, cli_reach.register]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -7,8 +7,21 @@ all the weights.
 
 Joints are modelled in normalised coordinates ``u = 2 (q − lower) / (upper − lower) − 1``
 (the joint limits map to ±1); :meth:`AutoregressiveIK.log_prob` is the density of ``q``
-itself (the constant Jacobian of the map included). Samples are not clipped to the limits:
-a sample outside them is what the model says, and the arm checker marks it invalid.
+itself (the constant Jacobian of the map included). Per joint and component the MLP's raw
+outputs ``(logit, a, b)`` become
+
+* weight ``softmax(logits)``;
+* mean ``mean_range · tanh(a)`` with ``mean_range = 1.1``: the means stay within 1.1× the
+  joint range (a 5 % margin beyond each limit);
+* standard deviation ``σ_min + softplus(b)``, with ``σ_min = min_std · 2 / (upper − lower)``
+  — ``min_std = 0.0025`` rad in joint units — so no component collapses to a spike.
+
+Samples are clipped to the joint limits (``u`` to [−1, 1]; the clipped value is also what
+the later joints are conditioned on). :meth:`~AutoregressiveIK.log_prob` is the exact
+density of the *unclipped* mixture at ``q``: clipping only moves the rare tail mass beyond
+a limit (means are at most 5 % of the range outside it) onto the limit, so the tuning's
+elites — configurations within the limits — get their exact mixture log-likelihood, and the
+density integrates to 1 over the real line.
 
 A model is conditioned on one target at a time — :meth:`AutoregressiveIK.set_target` — so
 that it satisfies the :class:`mace.Model` protocol (``sample(n)``, ``log_prob(x)``,
@@ -31,20 +44,62 @@ from mace.errors import InputError
 if TYPE_CHECKING:
     from mace.robots import UrdfRobot
 
-__all__ = ["AutoregressiveIK", "ik_training_data"]
+__all__ = ["WEIGHTS_FORMAT", "AutoregressiveIK", "StackedMLP", "ik_training_data"]
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
-_LOG_STD_MIN, _LOG_STD_MAX = -7.0, 2.0
+
+#: Format tag of the exported weight files (:meth:`AutoregressiveIK.export`).
+WEIGHTS_FORMAT = "mace-autoregressive-ik/1"
 
 
-def _mlp(inputs: int, hidden: int, layers: int, outputs: int) -> nn.Sequential:
-    mods: list[nn.Module] = []
-    width = inputs
-    for _ in range(layers):
-        mods += [nn.Linear(width, hidden), nn.LeakyReLU()]
-        width = hidden
-    mods.append(nn.Linear(width, outputs))
-    return nn.Sequential(*mods)
+class StackedMLP(nn.Module):
+    """``J`` MLPs of the same shape evaluated together: net ``j`` takes ``inputs[j]`` inputs
+    (``≤ max(inputs)``), has ``layers`` hidden layers of ``hidden`` LeakyReLU units and
+    ``outputs`` outputs. Weights are stacked ``(J, fan_in, fan_out)`` so that all nets run as
+    one batched matrix product per layer (:meth:`forward_all`, used by the log-likelihood and
+    its gradient) — 6 kernels instead of 42 for the paper's 7 nets, and 12 parameter tensors
+    for the optimiser instead of 84. The first layer's rows beyond a net's own inputs are zero
+    and are always fed zeros, so they get zero gradients and never change.
+    Initialisation as ``nn.Linear`` (uniform in ±1/√fan_in, fan_in the net's own).
+    """
+
+    def __init__(self, inputs: Sequence[int], hidden: int, layers: int, outputs: int) -> None:
+        super().__init__()
+        self.inputs = [int(i) for i in inputs]
+        j = len(self.inputs)
+        sizes = [max(self.inputs)] + [hidden] * layers + [outputs]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        own = torch.tensor(self.inputs, dtype=torch.float32)
+        for k in range(len(sizes) - 1):
+            fan_in = own if k == 0 else torch.full((j,), float(sizes[k]))
+            bound = (1.0 / fan_in.sqrt())[:, None, None]
+            w = (torch.rand(j, sizes[k], sizes[k + 1]) * 2 - 1) * bound
+            if k == 0:
+                rows = torch.arange(sizes[0])[None, :, None]
+                w = w * (rows < own[:, None, None]).float()
+            b = (torch.rand(j, 1, sizes[k + 1]) * 2 - 1) * bound
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(b))
+
+    def forward_all(self, x: Tensor) -> Tensor:
+        """``x`` ``(J, n, max(inputs))`` (zeros beyond each net's inputs) → ``(J, n, outputs)``."""
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if k < last:
+                x = nn.functional.leaky_relu(x)
+        return x
+
+    def forward_one(self, j: int, x: Tensor) -> Tensor:
+        """Net ``j`` alone: ``x`` ``(n, inputs[j])`` → ``(n, outputs)``."""
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            wj = w[j, : x.shape[1]] if k == 0 else w[j]
+            x = torch.addmm(b[j], x, wj)
+            if k < last:
+                x = nn.functional.leaky_relu(x)
+        return x
 
 
 class AutoregressiveIK(nn.Module):
@@ -57,6 +112,9 @@ class AutoregressiveIK(nn.Module):
         hidden, layers: MLP width and number of hidden layers (the paper: 200, 5).
         cond_center, cond_scale: the condition is fed as ``(target − center) / scale``
             (e.g. the robot's base position and its reach).
+        min_std: smallest standard deviation of a component, in joint units (rad).
+        mean_range: component means are ``mean_range · tanh(·)`` in normalised units, i.e.
+            within ``mean_range`` × the joint range around its middle.
     """
 
     lower: Tensor
@@ -75,10 +133,21 @@ class AutoregressiveIK(nn.Module):
         layers: int = 5,
         cond_center: Sequence[float] | np.ndarray | Tensor | None = None,
         cond_scale: float = 1.0,
+        min_std: float = 0.0025,
+        mean_range: float = 1.1,
     ) -> None:
         super().__init__()
-        lo = torch.as_tensor(np.asarray(lower, dtype=np.float64), dtype=torch.float32)
-        hi = torch.as_tensor(np.asarray(upper, dtype=np.float64), dtype=torch.float32)
+        lo64 = np.asarray(lower, dtype=np.float64)
+        hi64 = np.asarray(upper, dtype=np.float64)
+        # float32 limits rounded inwards, so that a sample clipped to them is within the
+        # float64 limits too (what the arm checker compares against)
+        with np.errstate(invalid="ignore"):
+            lo32 = lo64.astype(np.float32)
+            hi32 = hi64.astype(np.float32)
+            lo32 = np.where(lo32 < lo64, np.nextafter(lo32, np.float32(np.inf)), lo32)
+            hi32 = np.where(hi32 > hi64, np.nextafter(hi32, np.float32(-np.inf)), hi32)
+        lo = torch.as_tensor(np.asarray(lo32, dtype=np.float32))
+        hi = torch.as_tensor(np.asarray(hi32, dtype=np.float32))
         if lo.ndim != 1 or lo.shape != hi.shape or lo.numel() == 0:
             raise InputError("upper: lower and upper must be 1-D of the same length")
         if not bool(torch.isfinite(lo).all() & torch.isfinite(hi).all() & (hi > lo).all()):
@@ -90,6 +159,13 @@ class AutoregressiveIK(nn.Module):
             raise InputError(f"layers: expected an integer ≥ 0, got {layers!r}")
         if not (math.isfinite(cond_scale) and cond_scale > 0):
             raise InputError(f"cond_scale: expected a positive number, got {cond_scale!r}")
+        for name, r in (("min_std", min_std), ("mean_range", mean_range)):
+            if (
+                isinstance(r, bool)
+                or not isinstance(r, (int, float))
+                or not (math.isfinite(r) and r > 0)
+            ):
+                raise InputError(f"{name}: expected a positive number, got {r!r}")
         center = (
             torch.zeros(cond_dim)
             if cond_center is None
@@ -102,13 +178,28 @@ class AutoregressiveIK(nn.Module):
         self.dof = int(lo.numel())
         self.cond_dim = cond_dim
         self.components = components
+        self.config: dict[str, Any] = {
+            "lower": lo64.tolist(),
+            "upper": hi64.tolist(),
+            "cond_dim": cond_dim,
+            "components": components,
+            "hidden": hidden,
+            "layers": layers,
+            "cond_center": center.tolist(),
+            "cond_scale": float(cond_scale),
+            "min_std": float(min_std),
+            "mean_range": float(mean_range),
+        }
+        self.mean_range = float(mean_range)
+        self.register_buffer("min_std_u", (float(min_std) * 2 / (hi - lo)).float())
         self.register_buffer("lower", lo)
         self.register_buffer("upper", hi)
         self.register_buffer("cond_center", center)
         self.register_buffer("cond_scale", torch.tensor(float(cond_scale)))
         self.register_buffer("target", torch.zeros(cond_dim))
-        self.nets = nn.ModuleList(
-            _mlp(cond_dim + i, hidden, layers, 3 * components) for i in range(self.dof)
+        #: the per-joint MLPs (joint i: the condition and joints 1..i-1 → 3K raw outputs)
+        self.mlp = StackedMLP(
+            [cond_dim + i for i in range(self.dof)], hidden, layers, 3 * components
         )
 
     @classmethod
@@ -142,13 +233,21 @@ class AutoregressiveIK(nn.Module):
                 )
         return (c - self.cond_center) / self.cond_scale
 
-    def _mixture(self, i: int, inp: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """log-weights, means and log-stds ``(n, K)`` of joint ``i`` (normalised units)."""
-        out = self.nets[i](inp)
+    def net_output(self, i: int, inp: Tensor) -> Tensor:
+        """Raw outputs ``(n, 3K)`` (logits, mean and std pre-activations) of joint ``i``'s
+        MLP for inputs ``(n, cond_dim + i)`` (normalised condition, normalised joints)."""
+        return self.mlp.forward_one(i, inp)
+
+    def _activate(self, out: Tensor, min_std: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         k = self.components
-        logits, mu, log_std = out[:, :k], out[:, k : 2 * k], out[:, 2 * k :]
-        log_std = log_std.clamp(_LOG_STD_MIN, _LOG_STD_MAX)
-        return torch.log_softmax(logits, dim=1), mu, log_std
+        logits, a, b = out[..., :k], out[..., k : 2 * k], out[..., 2 * k :]
+        mu = self.mean_range * torch.tanh(a)
+        std = min_std + nn.functional.softplus(b)
+        return torch.log_softmax(logits, dim=-1), mu, std
+
+    def _mixture(self, i: int, inp: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """log-weights, means and stds ``(n, K)`` of joint ``i`` (normalised units)."""
+        return self._activate(self.net_output(i, inp), self.min_std_u[i])
 
     def _normalise(self, q: Tensor) -> Tensor:
         return 2 * (q - self.lower) / (self.upper - self.lower) - 1
@@ -164,40 +263,102 @@ class AutoregressiveIK(nn.Module):
             shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
             raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
         x = x.to(device=self.lower.device, dtype=torch.float32)
+        n, d = x.shape
         u = self._normalise(x)
-        inp = self._condition(target, x.shape[0])
-        total = torch.zeros(x.shape[0], device=x.device)
-        for i in range(self.dof):
-            logw, mu, log_std = self._mixture(i, inp)
-            z = (u[:, i : i + 1] - mu) * torch.exp(-log_std)
-            comp = logw - 0.5 * z * z - log_std - _HALF_LOG_2PI
-            total = total + torch.logsumexp(comp, dim=1)
-            inp = torch.cat([inp, u[:, i : i + 1]], dim=1)
-        return total + self._log_jacobian()
+        cond = self._condition(target, n)
+        # all nets at once: net i sees the condition and u_1..u_{i-1} (later joints zeroed)
+        mask = torch.tril(torch.ones(d, d - 1, device=x.device), diagonal=-1)  # (J, J-1)
+        prev = u[None, :, : d - 1] * mask[:, None, :]  # (J, n, J-1)
+        inp = torch.cat([cond[None].expand(d, n, self.cond_dim), prev], dim=2)
+        logw, mu, std = self._activate(self.mlp.forward_all(inp), self.min_std_u[:, None, None])
+        z = (u.T[:, :, None] - mu) / std  # (J, n, K)
+        comp = logw - 0.5 * z * z - torch.log(std) - _HALF_LOG_2PI
+        return torch.logsumexp(comp, dim=2).sum(dim=0) + self._log_jacobian()
 
     def sample(
         self, n: int, target: Tensor | None = None, generator: torch.Generator | None = None
     ) -> Tensor:
-        """``n`` configurations ``(n, dof)`` drawn from ``p(q | target)``."""
+        """``n`` configurations ``(n, dof)`` drawn from ``p(q | target)``, clipped to the
+        joint limits (see the module docstring)."""
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise InputError(f"n: expected an integer ≥ 0, got {n!r}")
-        inp = self._condition(target, n)
-        us = []
+        with torch.no_grad():
+            return self._sample(n, target, generator)
+
+    def _sample(self, n: int, target: Tensor | None, generator: torch.Generator | None) -> Tensor:
+        cond = self._condition(target, n)
+        dev = cond.device
+        # all the random numbers at once: a uniform per joint for the component, a normal
+        # per joint for the offset
+        pick = torch.rand((n, self.dof), device=dev, generator=generator)
+        eps = torch.randn((n, self.dof), device=dev, generator=generator)
+        u = torch.empty((n, self.dof), device=dev, dtype=cond.dtype)
+        inp = torch.empty((n, self.cond_dim + self.dof), device=dev, dtype=cond.dtype)
+        inp[:, : self.cond_dim] = cond
         for i in range(self.dof):
-            logw, mu, log_std = self._mixture(i, inp)
-            k = torch.multinomial(logw.exp(), 1, generator=generator) if n else logw[:, :1].long()
-            m = mu.gather(1, k)
-            s = log_std.gather(1, k).exp()
-            eps = torch.randn(m.shape, device=m.device, generator=generator)
-            u = m + s * eps
-            us.append(u)
-            inp = torch.cat([inp, u], dim=1)
-        u = torch.cat(us, dim=1)
-        return self.lower + (u + 1) * (self.upper - self.lower) / 2
+            logw, mu, std = self._mixture(i, inp[:, : self.cond_dim + i])
+            # inverse-CDF pick of the component: k = #{cumulative weights below the uniform}
+            cdf = torch.cumsum(logw.exp(), dim=1)[:, :-1]
+            k = (pick[:, i : i + 1] > cdf).sum(dim=1, keepdim=True)
+            ui = (mu.gather(1, k) + std.gather(1, k) * eps[:, i : i + 1]).clamp_(-1.0, 1.0)
+            u[:, i : i + 1] = ui
+            inp[:, self.cond_dim + i : self.cond_dim + i + 1] = ui
+        q = self.lower + (u + 1) * (self.upper - self.lower) / 2
+        return torch.minimum(torch.maximum(q, self.lower), self.upper)
 
     def tunable_parameters(self) -> list[nn.Parameter]:
         """All the weights (the model's log-likelihood is exact)."""
         return list(self.parameters())
+
+    # ------------------------------------------------------------ weights
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> AutoregressiveIK:
+        """A fresh (untrained) model from :attr:`config`."""
+        return cls(**config)
+
+    def export(self, path: Any, metadata: dict[str, Any] | None = None) -> Any:
+        """Write compact float16 weights plus the config (format :data:`WEIGHTS_FORMAT`);
+        read back with :meth:`load`. Returns the path."""
+        from pathlib import Path
+
+        state = {
+            k: (v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu())
+            for k, v in self.state_dict().items()
+        }
+        payload = {
+            "format": WEIGHTS_FORMAT,
+            "config": self.config,
+            "state_dict": state,
+            "metadata": dict(metadata or {}),
+        }
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(payload, path)
+        return path
+
+    @classmethod
+    def load(cls, path: Any) -> AutoregressiveIK:
+        """A model from a file written by :meth:`export` (weights back in float32;
+        ``metadata`` attribute set from the file)."""
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
+            raise InputError(f"path: {path} is not a mace autoregressive-IK weights file")
+        m = cls.from_config(payload["config"])
+        raw = payload["state_dict"]
+        state = {k: v.float() if v.is_floating_point() else v for k, v in raw.items()}
+        # the buffers that derive from the config are recomputed in float32, not read back
+        derived = {"lower", "upper", "cond_center", "cond_scale", "min_std_u"}
+        for k in derived:
+            state.pop(k, None)
+        res = m.load_state_dict(state, strict=False)
+        if res.unexpected_keys or set(res.missing_keys) - derived:
+            raise InputError(
+                f"path: {path} does not match its config (missing "
+                f"{sorted(set(res.missing_keys) - derived)}, unexpected {res.unexpected_keys})"
+            )
+        m.metadata = dict(payload.get("metadata", {}))
+        return m
 
     # ------------------------------------------------------------ training
 
