@@ -211,11 +211,11 @@ class PointCloudVAE(nn.Module):
 
     @staticmethod
     def reparameterize(
-        mu: Tensor, logvar: Tensor, generator: torch.Generator | None = None
+        mu: Tensor, logvar: Tensor, generator: torch.Generator | None = None, noise: float = 1.0
     ) -> Tensor:
-        """z = μ + σ·ε, ε ~ N(0, I)."""
+        """z = μ + noise·σ·ε, ε ~ N(0, I) (``noise`` < 1 only in a training warm-up)."""
         eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
-        return mu + torch.exp(0.5 * logvar) * eps
+        return mu + (noise * torch.exp(0.5 * logvar)) * eps
 
     def kl_divergence(self, mu: Tensor, logvar: Tensor) -> Tensor:
         """KL(N(μ, diag exp(logvar)) ‖ N(0, σ_z² I)) per row, (B,)."""
@@ -225,11 +225,11 @@ class PointCloudVAE(nn.Module):
         )
 
     def forward(
-        self, x: Tensor, generator: torch.Generator | None = None
+        self, x: Tensor, generator: torch.Generator | None = None, noise: float = 1.0
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Encode, sample z, decode: → (reconstruction, μ, log σ², z)."""
+        """Encode, sample z (noise scaled by ``noise``), decode: → (recon, μ, log σ², z)."""
         mu, logvar = self.encode(x)
-        z = self.reparameterize(mu, logvar, generator)
+        z = self.reparameterize(mu, logvar, generator, noise)
         return self.decode(z), mu, logvar, z
 
     def loss(
@@ -240,6 +240,7 @@ class PointCloudVAE(nn.Module):
         beta_rec: float = 1.0,
         beta_kl: float = 0.1,
         generator: torch.Generator | None = None,
+        noise: float = 1.0,
     ) -> VAELoss:
         """β_rec · Chamfer(recon, target) + β_KL · KL(q(z|x) ‖ N(0, σ_z²)), batch means.
 
@@ -248,9 +249,10 @@ class PointCloudVAE(nn.Module):
             target: (B, M, 3) clouds to reconstruct; default ``x``.
             beta_rec, beta_kl: loss weights (completion domain: 1 and 0.1).
             generator: RNG of the reparameterisation noise.
+            noise: scale of that noise (1: the VAE; < 1 during a deterministic warm-up).
         """
         target = x if target is None else _check_clouds(target, "target")
-        recon, mu, logvar, _ = self(x, generator)
+        recon, mu, logvar, _ = self(x, generator, noise)
         rec = chamfer_distance(recon, target).mean()
         kl = self.kl_divergence(mu, logvar).mean()
         return VAELoss(loss=beta_rec * rec + beta_kl * kl, rec=rec, kl=kl)
