@@ -71,3 +71,24 @@ def test_cli_has_the_grasp_commands():
     assert a.ood and a.steps == 10
     a = p.parse_args(["train", "airplanes-cvae", "--iterations", "5"])
     assert a.preset == "airplanes-cvae" and a.iterations == 5
+
+
+def test_shipped_cvae_fits_in_distribution_and_breaks_out_of_it():
+    from mace import data, priors
+    from mace.models.cvae import contact_condition
+    from mace.tasks import GraspTask
+
+    cvae = priors.load("airplanes-cvae")
+    assert isinstance(cvae, ContactCVAE) and cvae.fingers == 5
+    assert cvae.metadata["format"] == "mace-contact-cvae/2"
+    assert not any(p.requires_grad for p in cvae.parameters())
+    scores = {"default": [], "ood": []}
+    for i, gt in enumerate(data.airplanes(3, seed=grasping.HELDOUT_SEED)):
+        for layout in scores:
+            task = GraspTask(gt, fingers=layout)
+            c = contact_condition(task.contacts, task.observation[1])
+            x = cvae.sample(c, 32, generator=torch.Generator().manual_seed(i))
+            scores[layout].append(float(task.score(x).mean()))
+    # measured on 10 held-out airplanes: default 0.888 ± 0.023 (min 0.86), ood 0.002 ± 0.007
+    assert min(scores["default"]) > 0.7
+    assert max(scores["ood"]) < 0.3
