@@ -92,3 +92,14 @@ def test_shipped_cvae_fits_in_distribution_and_breaks_out_of_it():
     # measured on 10 held-out airplanes: default 0.888 ± 0.023 (min 0.86), ood 0.002 ± 0.007
     assert min(scores["default"]) > 0.7
     assert max(scores["ood"]) < 0.3
+
+
+def test_grasp_commands_explain_the_missing_prior(capsys, tmp_path):
+    from mace import priors
+
+    if (priors.WEIGHTS_DIR / "airplanes.pt").exists():
+        pytest.skip("the airplanes prior ships")
+    assert cli.main(["demo", "grasp", "--steps", "4", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "airplanes.pt is missing" in err and "mace train airplanes" in err
+    assert cli.main(["eval", "grasp", "--objects", "1", "--no-progress"]) == 2

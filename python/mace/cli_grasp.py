@@ -50,17 +50,27 @@ def register(
     d.set_defaults(func=_cmd_demo)
 
 
+def _missing(err: FileNotFoundError) -> int:
+    import sys
+
+    print(f"mace: {err}", file=sys.stderr)
+    return 2
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     from mace.grasping import evaluate, format_table
 
-    r = evaluate(
-        args.objects,
-        tuple(args.layouts),
-        samples=args.samples,
-        steps=args.steps,
-        seed=args.seed,
-        progress=not args.no_progress,
-    )
+    try:
+        r = evaluate(
+            args.objects,
+            tuple(args.layouts),
+            samples=args.samples,
+            steps=args.steps,
+            seed=args.seed,
+            progress=not args.no_progress,
+        )
+    except FileNotFoundError as err:
+        return _missing(err)
     for layout, table in r["summary"].items():
         title = f"\ngrasp, {layout} fingers: {r['objects']} airplanes × {r['samples']} samples"
         print(format_table(table, title))
@@ -74,7 +84,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from mace.grasping import demo
 
-    demo(
-        ood=args.ood, seed=args.seed, out=args.out, steps=args.steps, progress=not args.no_progress
-    )
+    try:
+        demo(
+            ood=args.ood,
+            seed=args.seed,
+            out=args.out,
+            steps=args.steps,
+            progress=not args.no_progress,
+        )
+    except FileNotFoundError as err:
+        return _missing(err)
     return 0

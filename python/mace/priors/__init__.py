@@ -36,6 +36,8 @@ from mace.errors import InputError
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 
 _LOADERS: dict[str, Callable[..., Any]] = {}
+#: Registered priors whose weights this release does not ship yet.
+_UNSHIPPED = frozenset({"airplanes"})
 
 
 def register(name: str, loader: Callable[..., Any]) -> None:
@@ -69,8 +71,11 @@ def _read_file(filename: str, kind: str) -> tuple[dict[str, Any], dict[str, Any]
 
     path = WEIGHTS_DIR / filename
     if not path.exists():
+        name = Path(filename).stem
         raise FileNotFoundError(
-            f"{path} is missing; it ships with mace — reinstall, or rebuild it with `mace train`"
+            f"{path} is missing: reinstall mace, or train the weights with `mace train {name} "
+            f"--export {path}`"
+            + (" (not shipped yet: see docs/grasping.md)" if name in _UNSHIPPED else "")
         )
     return read_weights(path, kind)
 
