@@ -27,8 +27,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import signal
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,6 +37,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from mace._trainloop import RunState, catch_sigterm
 from mace.errors import InputError
 from mace.models.autoregressive import AutoregressiveIK, ik_training_data
 from mace.robots import Panda
@@ -147,12 +146,6 @@ def heldout_log_likelihood(model: AutoregressiveIK, q: Any, ee: Any, chunk: int 
     return total / max(len(qt), 1)
 
 
-def _save(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
-
-
 def train_ik(
     config: IKTrainConfig | None = None,
     out_dir: str | Path | None = None,
@@ -211,36 +204,11 @@ def train_ik(
     )
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
-    history: list[dict[str, float]] = []
-    start, elapsed = 0, 0.0
-    if resume and ckpt_path is not None and ckpt_path.exists():
-        state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        saved = state["config"]
-        diff = [k for k in _RESUME_FIELDS if saved.get(k) != dataclasses.asdict(config)[k]]
-        if diff:
-            raise InputError(f"cannot resume {ckpt_path}: settings differ in {diff}")
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        gen.set_state(state["generator"])
-        history = list(state["history"])
-        start, elapsed = int(state["iteration"]), float(state["elapsed_s"])
-        say(f"resumed from {ckpt_path} at iteration {start}")
-
-    def checkpoint(iteration: int) -> None:
-        if ckpt_path is None:
-            return
-        _save(
-            ckpt_path,
-            {
-                "iteration": iteration,
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "generator": gen.get_state(),
-                "history": history,
-                "elapsed_s": elapsed,
-                "config": dataclasses.asdict(config),
-            },
-        )
+    run = RunState(ckpt_path, model, opt, gen, dataclasses.asdict(config))
+    if resume:
+        run.resume(_RESUME_FIELDS, {}, say)
+    history, start = run.history, run.start
+    checkpoint = run.checkpoint
 
     n = len(q)
     probe = slice(0, min(8192, len(qh)))
@@ -253,10 +221,7 @@ def train_ik(
         mininterval=5.0,
         dynamic_ncols=True,
     )
-    terminate = threading.Event()
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, lambda *_: terminate.set())
+    terminate, restore_sigterm = catch_sigterm()
     it = start
     try:
         for it in range(start, config.iterations):
@@ -271,8 +236,8 @@ def train_ik(
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            elapsed += time.perf_counter() - t1
-            rec = {"iteration": it + 1, "loss": loss.item(), "lr": lr, "time": elapsed}
+            run.elapsed += time.perf_counter() - t1
+            rec = {"iteration": it + 1, "loss": loss.item(), "lr": lr, "time": run.elapsed}
             if not math.isfinite(rec["loss"]):
                 raise FloatingPointError(f"non-finite loss at iteration {it + 1}: {rec}")
             if config.log_every and (it + 1) % config.log_every == 0:
@@ -282,7 +247,8 @@ def train_ik(
                 say(
                     f"it {it + 1}/{config.iterations}  nll {np.mean([h['loss'] for h in tail]):.4f}"
                     f"  held-out ll {rec.get('heldout_ll', math.nan):.4f}  lr {lr:.2e}"
-                    f"  {elapsed / max(len(history) + 1, 1):.3f} s/it  {elapsed / 60:.1f} min"
+                    f"  {run.elapsed / max(len(history) + 1, 1):.3f} s/it"
+                    f"  {run.elapsed / 60:.1f} min"
                 )
             history.append(rec)
             bar.set_postfix(nll=f"{rec['loss']:.3f}", refresh=False)
@@ -298,8 +264,7 @@ def train_ik(
         bar.close()
         raise
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        restore_sigterm()
     bar.close()
     checkpoint(it)
 
@@ -311,7 +276,7 @@ def train_ik(
         model=model,
         history=history,
         heldout_log_likelihood=held,
-        train_time_s=elapsed,
+        train_time_s=run.elapsed,
         out_dir=out,
     )
     if out is not None:
@@ -321,9 +286,9 @@ def train_ik(
             "pairs_seen": len(history) * config.batch_size,
             "final_loss": result.final_loss,
             "heldout_log_likelihood": held,
-            "train_time_s": elapsed,
+            "train_time_s": run.elapsed,
             "data_time_s": data_s,
-            "s_per_iteration": elapsed / max(len(history), 1),
+            "s_per_iteration": run.elapsed / max(len(history), 1),
             "config": dataclasses.asdict(config),
         }
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -336,7 +301,7 @@ def train_ik(
                     "iterations_done": len(history),
                     "final_loss": result.final_loss,
                     "heldout_log_likelihood": held,
-                    "train_time_s": elapsed,
+                    "train_time_s": run.elapsed,
                 },
             )
             say(f"exported float16 weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")

@@ -33,8 +33,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import signal
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -46,6 +44,7 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from mace._trainloop import RunState, catch_sigterm
 from mace.data import airplanes, boxes
 from mace.errors import InputError
 from mace.models.cvae import ContactCVAE
@@ -289,12 +288,6 @@ def heldout_chamfer_cvae(
     return float(torch.cat(parts).mean())
 
 
-def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
-
-
 def train_vae(
     config: TrainConfig | None = None,
     out_dir: str | Path | None = None,
@@ -370,39 +363,11 @@ def train_vae(
         )
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
-    history: list[dict[str, float]] = []
-    start, elapsed = 0, 0.0
-
-    if resume and ckpt_path is not None and ckpt_path.exists():
-        state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        saved = state["config"]
-        defaults = dataclasses.asdict(TrainConfig())  # for checkpoints older than a field
-        mine = dataclasses.asdict(config)
-        diff = [k for k in _RESUME_FIELDS if saved.get(k, defaults[k]) != mine[k]]
-        if diff:
-            raise InputError(f"cannot resume {ckpt_path}: settings differ in {diff}")
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        gen.set_state(state["generator"])
-        history = list(state["history"])
-        start, elapsed = int(state["iteration"]), float(state["elapsed_s"])
-        say(f"resumed from {ckpt_path} at iteration {start}")
-
-    def checkpoint(iteration: int) -> None:
-        if ckpt_path is None:
-            return
-        _save_checkpoint(
-            ckpt_path,
-            {
-                "iteration": iteration,
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "generator": gen.get_state(),
-                "history": history,
-                "elapsed_s": elapsed,
-                "config": dataclasses.asdict(config),
-            },
-        )
+    run = RunState(ckpt_path, model, opt, gen, dataclasses.asdict(config))
+    if resume:  # defaults stand in for fields that older checkpoints lack
+        run.resume(_RESUME_FIELDS, dataclasses.asdict(TrainConfig()), say)
+    history, start = run.history, run.start
+    checkpoint = run.checkpoint
 
     model.train()
     n = len(data)
@@ -417,12 +382,8 @@ def train_vae(
         dynamic_ncols=True,
     )
     it = start
-    # SIGTERM (e.g. `kill PID` on a background run, where SIGINT is ignored) stops the run
-    # after the current step with a checkpoint, like Ctrl-C.
-    terminate = threading.Event()
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, lambda *_: terminate.set())
+    # SIGTERM stops the run after the current step with a checkpoint, like Ctrl-C.
+    terminate, restore_sigterm = catch_sigterm()
     try:
         for it in range(start, config.iterations):
             if terminate.is_set():
@@ -452,13 +413,13 @@ def train_vae(
             opt.zero_grad(set_to_none=True)
             terms.loss.backward()
             opt.step()
-            elapsed += time.perf_counter() - t0
+            run.elapsed += time.perf_counter() - t0
             rec = {
                 "iteration": it + 1,
                 "loss": terms.loss.detach().item(),
                 "rec": terms.rec.detach().item(),
                 "kl": terms.kl.detach().item(),
-                "time": elapsed,
+                "time": run.elapsed,
             }
             if not math.isfinite(rec["loss"]):
                 raise FloatingPointError(f"non-finite loss at iteration {it + 1}: {rec}")
@@ -477,7 +438,8 @@ def train_vae(
                     f"it {it + 1}/{config.iterations}  loss {mean_loss:.4f}"
                     f"  rec {np.mean([h['rec'] for h in tail]):.4f}"
                     f"  kl {np.mean([h['kl'] for h in tail]):.2f}"
-                    f"  {elapsed / max(len(history), 1):.3f} s/it  {elapsed / 60:.1f} min"
+                    f"  {run.elapsed / max(len(history), 1):.3f} s/it"
+                    f"  {run.elapsed / 60:.1f} min"
                 )
             if time.monotonic() - last_ckpt >= config.checkpoint_every_s:
                 checkpoint(it + 1)
@@ -490,8 +452,7 @@ def train_vae(
         bar.close()
         raise
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        restore_sigterm()
     bar.close()
     checkpoint(it)
 
@@ -505,7 +466,7 @@ def train_vae(
             held = heldout_chamfer(model, held_clouds)  # type: ignore[arg-type]
         say(f"held-out reconstruction Chamfer (k=1, mean over {len(heldout)}): {held:.4f}")
     result = TrainResult(
-        model=model, history=history, heldout_chamfer=held, train_time_s=elapsed, out_dir=out
+        model=model, history=history, heldout_chamfer=held, train_time_s=run.elapsed, out_dir=out
     )
     if out is not None:
         (out / "history.json").write_text(json.dumps(history))
@@ -513,8 +474,8 @@ def train_vae(
             "iterations": len(history),
             "final_loss": result.final_loss,
             "heldout_chamfer": held,
-            "train_time_s": elapsed,
-            "s_per_iteration": elapsed / max(len(history), 1),
+            "train_time_s": run.elapsed,
+            "s_per_iteration": run.elapsed / max(len(history), 1),
             "config": dataclasses.asdict(config),
         }
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -529,7 +490,7 @@ def train_vae(
                     "iterations_done": len(history),
                     "final_loss": result.final_loss,
                     "heldout_chamfer": held,
-                    "train_time_s": elapsed,
+                    "train_time_s": run.elapsed,
                 },
             )
             say(f"exported weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")
