@@ -18,11 +18,11 @@ from mace.models.vae import chamfer_distance
 from mace.training import TrainConfig, train_vae
 
 #: Mean reconstruction Chamfer (k = 1, squared distances summed over both clouds' 2048 points)
-#: of the shipped prior (6200 iterations), measured after training: 2.68 on the 256 held-out
-#: boxes of the training run, 2.20 on the 32 unseen boxes of
-#: test_shipped_prior_reconstructs_boxes (a wrong box of the same generator: ~60). The
-#: threshold leaves ~35% slack.
-SHIPPED_RECON_THRESHOLD = 3.0
+#: of the shipped prior (8368 iterations), measured after training: 2.00 on the 256 held-out
+#: boxes of the training run, 1.77 (max 4.15) on the 32 unseen boxes of
+#: test_shipped_prior_reconstructs_boxes (a wrong box of the same generator: 85.7). The
+#: threshold leaves ~35% slack. (The 6200-iteration prior: 2.68 and 2.20.)
+SHIPPED_RECON_THRESHOLD = 2.4
 
 TINY = dict(encoder_channels=(16, 32), encoder_hidden=32, decoder_channels=(32, 64))
 

@@ -12,20 +12,18 @@ subset of each cloud's points (``encoder_points``, fresh every step; PointNet's 
 tolerates it) while the decoder still reconstructs — and the Chamfer loss still compares
 against — all 2048 points. 300-step runs with 512 and 256 encoder points gave the same training
 loss (14.64 vs 14.66) and held-out Chamfer (26.5 vs 24.6), so the shipped prior uses
-``encoder_points=256``: ≈ 0.25 s per step on an idle machine, 3.1 × the seed's iterations,
-``iterations=6200`` (:data:`BOXES_ITERATIONS`). The shipped run took 76 min of step time
-(0.74 s/it on average: the 2-core machine was shared with other jobs) and reached a final
-training loss of 4.94 and a held-out reconstruction Chamfer of 2.68 (k = 1, mean over 256 boxes;
-6.74 at 4000 iterations).
+``encoder_points=256``: ≈ 0.25 s per step on an idle machine, 4.2 × the seed's iterations,
+``iterations=8368`` (:data:`BOXES_ITERATIONS`, ≈ 35 min on an idle machine). The shipped run
+reached a final training loss of 3.54 and a held-out reconstruction Chamfer of 2.00 (k = 1,
+mean over 256 boxes; 2.68 at 6200 iterations, 6.74 at 4000).
 Its log and summary are in ``scripts/boxes_training.log`` and ``scripts/boxes_summary.json``.
 
 Reproduce the shipped weights with ``mace train boxes --out runs/boxes`` (defaults = the shipped
 settings; ``--resume`` continues an interrupted run on the same random stream, so the result
 matches an uninterrupted run).
 
-Known limitation of the shipped prior: after 6200 steps it has learnt the box sizes but not yet
-sharp corners and their orientation about z (samples are rounded, rotation-averaged boxes; the
-loss was still falling); see ``scripts/boxes_training.md``.
+The grasping domain's presets are :meth:`TrainConfig.preset` ``("airplanes")`` and
+``("airplanes-cvae")`` (see ``scripts/airplanes_training.md``).
 """
 
 from __future__ import annotations
@@ -51,7 +49,7 @@ from mace.models.cvae import ContactCVAE
 from mace.models.vae import PointCloudVAE, chamfer_distance
 
 #: Iterations of the shipped "boxes" prior (fits in about an hour on 2 CPU cores).
-BOXES_ITERATIONS = 6200
+BOXES_ITERATIONS = 8368
 #: Iterations of the shipped "airplanes" prior and of the "airplanes-cvae" baseline.
 AIRPLANES_ITERATIONS = 2000
 #: KL warm-up steps of the airplanes VAE (see :attr:`TrainConfig.kl_warmup`).
@@ -168,6 +166,7 @@ class TrainConfig:
             )
             if name == "airplanes":
                 settings["kl_warmup"] = AIRPLANES_KL_WARMUP
+                settings["model"] = {"encoder_norm": "batch"}
         if name == "airplanes-cvae":
             settings.update(lr=2e-4, conditional=True)
         settings.update(overrides)
