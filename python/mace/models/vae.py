@@ -75,19 +75,25 @@ def _check_clouds(x: Any, name: str = "x") -> Tensor:
 
 
 class PointNetEncoder(nn.Module):
-    """PointNet encoder: shared per-point Linear+ReLU layers, max-pool, FC, μ / log σ² heads."""
+    """PointNet encoder: shared per-point Linear(+BatchNorm)+ReLU layers, max-pool, FC,
+    μ / log σ² heads. ``norm="batch"`` puts a BatchNorm over all points of the batch after
+    each per-point layer, as the original PointNet does."""
 
     def __init__(
         self,
         latent_dim: int = 128,
         channels: Sequence[int] = (64, 128, 256, 256, 512),
         hidden: int = 256,
+        norm: str = "none",
     ) -> None:
         super().__init__()
+        if norm not in ("none", "batch"):
+            raise InputError(f"norm: expected 'none' or 'batch', got {norm!r}")
         dims = [3, *channels]
         self.point_layers = nn.ModuleList(
             nn.Linear(i, o) for i, o in zip(dims[:-1], dims[1:], strict=True)
         )
+        self.norms = nn.ModuleList(nn.BatchNorm1d(c) for c in channels) if norm == "batch" else None
         self.fc = nn.Linear(dims[-1], hidden)
         self.mu = nn.Linear(hidden, latent_dim)
         self.logvar = nn.Linear(hidden, latent_dim)
@@ -95,8 +101,12 @@ class PointNetEncoder(nn.Module):
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """x (B, N, 3) → (μ, log σ²), each (B, latent_dim)."""
         h = x
-        for layer in self.point_layers:
-            h = F.relu(layer(h))
+        for i, layer in enumerate(self.point_layers):
+            h = layer(h)
+            if self.norms is not None:
+                b, n, c = h.shape
+                h = self.norms[i](h.reshape(b * n, c)).reshape(b, n, c)
+            h = F.relu(h)
         h = h.amax(dim=1)
         h = F.relu(self.fc(h))
         return self.mu(h), self.logvar(h)
@@ -144,6 +154,9 @@ class PointCloudVAE(nn.Module):
         encoder_hidden: width of the FC layer after the max-pool.
         decoder_channels: hidden widths of the decoder MLP.
         sigma_z: standard deviation of the latent prior (completion domain: 1.0).
+        encoder_norm: ``"batch"``: BatchNorm after each per-point encoder layer (the
+            grasping prior needs it: without, the encoder's features die on airplanes and
+            the model collapses to the mean shape; see ``scripts/airplanes_training.md``).
     """
 
     def __init__(
@@ -154,6 +167,7 @@ class PointCloudVAE(nn.Module):
         encoder_hidden: int = 256,
         decoder_channels: Sequence[int] = (64, 128, 512, 1024),
         sigma_z: float = 1.0,
+        encoder_norm: str = "none",
     ) -> None:
         super().__init__()
         if latent_dim < 1 or num_points < 1:
@@ -168,7 +182,10 @@ class PointCloudVAE(nn.Module):
         self.encoder_hidden = int(encoder_hidden)
         self.decoder_channels = tuple(int(c) for c in decoder_channels)
         self.sigma_z = float(sigma_z)
-        self.encoder = PointNetEncoder(latent_dim, self.encoder_channels, encoder_hidden)
+        self.encoder_norm = str(encoder_norm)
+        self.encoder = PointNetEncoder(
+            latent_dim, self.encoder_channels, encoder_hidden, norm=self.encoder_norm
+        )
         self.decoder = MLPDecoder(latent_dim, self.decoder_channels, num_points)
         #: free-form information about how the weights were made (set by :meth:`load`)
         self.metadata: dict[str, Any] = {}
@@ -184,6 +201,7 @@ class PointCloudVAE(nn.Module):
             "encoder_hidden": self.encoder_hidden,
             "decoder_channels": list(self.decoder_channels),
             "sigma_z": self.sigma_z,
+            "encoder_norm": self.encoder_norm,
         }
 
     @classmethod
