@@ -103,3 +103,59 @@ def test_grasp_commands_explain_the_missing_prior(capsys, tmp_path):
     err = capsys.readouterr().err
     assert "airplanes.pt is missing" in err and "mace train airplanes" in err
     assert cli.main(["eval", "grasp", "--objects", "1", "--no-progress"]) == 2
+
+
+@pytest.fixture(scope="module")
+def shipped_airplanes():
+    from mace import priors
+
+    return priors.load("airplanes")
+
+
+#: Mean reconstruction Chamfer (k = 1) of the shipped airplanes prior, measured after
+#: training: 2.91 on the 256 held-out airplanes of the run, 2.86 on the 16 unseen airplanes
+#: below (max 5.19; a wrong airplane: 11.4); the threshold leaves ~40% slack.
+AIRPLANES_RECON_THRESHOLD = 4.0
+
+
+def test_shipped_airplanes_prior_reconstructs_unseen_airplanes(shipped_airplanes):
+    from mace.models.vae import chamfer_distance
+
+    vae = shipped_airplanes.vae
+    assert vae.config["encoder_norm"] == "batch" and vae.sigma_z == 0.2 and not vae.training
+    x = torch.from_numpy(airplanes(16, seed=4242))
+    recon = vae.reconstruct(x)
+    cd = chamfer_distance(recon, x)
+    assert float(cd.mean()) < AIRPLANES_RECON_THRESHOLD
+    assert float(chamfer_distance(recon, x.roll(1, dims=0)).mean()) > 1.5 * float(cd.mean())
+
+
+def test_short_tuning_of_the_shipped_prior_raises_the_grasp_score(shipped_airplanes):
+    gt = airplanes(1, seed=grasping.HELDOUT_SEED)[0]
+    r = grasping.infer_one(gt, "ood", samples=64, steps=256, prior=shipped_airplanes)
+    # measured: 0.247 -> 0.419 after 256 of the 2500 steps (the full schedule: 0.83)
+    assert r["MACE"]["score"] > r["prior"]["score"] + 0.1
+
+
+def test_demo_grasp_cli_writes_the_figures(tmp_path, capsys):
+    rc = cli.main(
+        ["demo", "grasp", "--ood", "--steps", "64", "--out", str(tmp_path), "--no-progress"]
+    )
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "ood fingers" in out and "CVAE" in out and "MACE time" in out
+    for name in ("truth", "prior", "posterior", "cvae", "scores"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 1000
+
+
+def test_eval_grasp_on_one_object(capsys, tmp_path):
+    path = tmp_path / "e.json"
+    rc = cli.main(
+        ["eval", "grasp", "--objects", "1", "--layouts", "default", "--steps", "32",
+         "--samples", "8", "--json", str(path), "--no-progress"]
+    )  # fmt: skip
+    assert rc == 0 and "default fingers: 1 airplanes" in capsys.readouterr().out
+    import json
+
+    summary = json.loads(path.read_text())["summary"]["default"]
+    assert set(summary) == set(grasping.METHODS)

@@ -37,7 +37,7 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 
 _LOADERS: dict[str, Callable[..., Any]] = {}
 #: Registered priors whose weights this release does not ship yet.
-_UNSHIPPED = frozenset({"airplanes"})
+_UNSHIPPED: frozenset[str] = frozenset()
 
 
 def register(name: str, loader: Callable[..., Any]) -> None:
