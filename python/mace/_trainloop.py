@@ -13,6 +13,18 @@ import torch
 from mace.errors import InputError
 
 
+def prepare_run(threads: int | None, out_dir: str | Path | None) -> tuple[Path | None, Path | None]:
+    """Set torch's thread count (None: leave it), create ``out_dir``; returns it and the
+    run's checkpoint path (both None when nothing is written)."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    if out_dir is None:
+        return None, None
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return out, out / "checkpoint.pt"
+
+
 def save_atomically(path: Path, state: dict[str, Any]) -> None:
     """``torch.save`` to a temporary file, then rename (a crash never leaves half a file)."""
     tmp = path.with_suffix(path.suffix + ".tmp")

@@ -21,6 +21,7 @@ the objects.
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -82,7 +83,7 @@ def infer_one(
     task = GraspTask(gt, fingers=fingers)
     out: dict[str, Any] = {"task": task}
     base = prior if prior is not None else priors.load("airplanes")
-    tuned_from = _copy_prior(base)
+    tuned_from = copy.deepcopy(base)  # tune a copy: ``prior`` stays as given
     gen = torch.Generator().manual_seed(seed)
 
     t0 = time.perf_counter()
@@ -108,13 +109,6 @@ def infer_one(
     out["CVAE"] = dict(_summarise(pts, task, gt), **{"time s": time.perf_counter() - t0})
     out["CVAE"]["points"] = pts
     return out
-
-
-def _copy_prior(prior: Any) -> Any:
-    """A copy of a LatentPriorVAE whose latent can be tuned without touching ``prior``."""
-    import copy
-
-    return copy.deepcopy(prior)
 
 
 def evaluate(

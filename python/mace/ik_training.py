@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from mace._trainloop import RunState, catch_sigterm
+from mace._trainloop import RunState, catch_sigterm, prepare_run
 from mace.errors import InputError
 from mace.models.autoregressive import AutoregressiveIK, ik_training_data
 from mace.robots import Panda
@@ -174,12 +174,7 @@ def train_ik(
     config = dataclasses.replace(config) if config is not None else IKTrainConfig()
     config.validate()
     say = log if log is not None else tqdm.write
-    if config.threads is not None:
-        torch.set_num_threads(config.threads)
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    ckpt_path = out / "checkpoint.pt" if out is not None else None
+    out, ckpt_path = prepare_run(config.threads, out_dir)
 
     robot = Panda()
     t0 = time.perf_counter()

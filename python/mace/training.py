@@ -42,7 +42,7 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from mace._trainloop import RunState, catch_sigterm
+from mace._trainloop import RunState, catch_sigterm, prepare_run
 from mace.data import airplanes, boxes
 from mace.errors import InputError
 from mace.models.cvae import ContactCVAE
@@ -326,12 +326,7 @@ def train_vae(
     config = dataclasses.replace(config) if config is not None else TrainConfig()
     config.validate()
     say = log if log is not None else tqdm.write
-    if config.threads is not None:
-        torch.set_num_threads(config.threads)
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    ckpt_path = out / "checkpoint.pt" if out is not None else None
+    out, ckpt_path = prepare_run(config.threads, out_dir)
 
     if data is None or (heldout is None and config.n_heldout > 0):
         gen_train, gen_held = _make_data(

@@ -120,22 +120,8 @@ register("airplanes", _load_airplanes)
 register("airplanes-cvae", _load_airplanes_cvae)
 
 
-@functools.cache
-def _read_ik_file(filename: str) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-    import torch
-
-    from mace.models.autoregressive import WEIGHTS_FORMAT
-
-    path = WEIGHTS_DIR / filename
-    if not path.exists():
-        raise FileNotFoundError(
-            f"{path} is missing; it ships with mace — reinstall, or rebuild it with "
-            "`mace train panda-ik`"
-        )
-    payload = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
-        raise InputError(f"{path} is not a mace autoregressive-IK weights file")
-    return payload["config"], payload["state_dict"], payload.get("metadata", {})
+#: Kind tag of the autoregressive IK weights (format ``mace-autoregressive-ik/<version>``).
+IK_KIND = "autoregressive-ik"
 
 
 class IKPrior:
@@ -161,7 +147,7 @@ class IKPrior:
             raise InputError(f"base_position: expected 3 finite numbers, got {base_position!r}")
         self.base_position = tuple(float(v) for v in base)
         self.filename = filename
-        config, _, metadata = _read_ik_file(filename)
+        config, _, metadata = _read_file(filename, IK_KIND)
         self.config = dict(config)
         self.metadata = dict(metadata)
 
@@ -170,7 +156,7 @@ class IKPrior:
         all tunable), its condition centred on :attr:`base_position`, target unset (zeros)."""
         from mace.models.autoregressive import AutoregressiveIK
 
-        config, state, metadata = _read_ik_file(self.filename)
+        config, state, metadata = _read_file(self.filename, IK_KIND)
         trained_center = config.get("cond_center", [0.0, 0.0, 0.0])
         center = [b + c for b, c in zip(self.base_position, trained_center, strict=True)]
         m = AutoregressiveIK.from_config(dict(config, cond_center=center))
