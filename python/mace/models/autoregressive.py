@@ -101,6 +101,44 @@ class StackedMLP(nn.Module):
                 x = nn.functional.leaky_relu(x)
         return x
 
+    def inference_nets(self, multiple: int = 16) -> list[list[tuple[Tensor, Tensor]]]:
+        """Detached per-net copies of the weights for fast forward passes without autograd
+        (:meth:`forward_into`): net ``j``'s first layer keeps only its own ``inputs[j]`` rows,
+        and the hidden width is zero-padded to a multiple of ``multiple`` (exact: a padded
+        unit is always 0 and feeds nothing; the matrix products run on aligned widths)."""
+        width = self.weights[0].shape[2]
+        padded = -(-width // multiple) * multiple
+        last = len(self.weights) - 1
+        nets = []
+        with torch.no_grad():
+            for j, fan_in in enumerate(self.inputs):
+                layers = []
+                for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                    wj = w[j, :fan_in] if k == 0 else w[j]
+                    rows = wj.shape[0] if k == 0 else padded
+                    cols = wj.shape[1] if k == last else padded
+                    wp = wj.new_zeros(rows, cols)
+                    wp[: wj.shape[0], : wj.shape[1]] = wj
+                    bp = wj.new_zeros(cols)
+                    bp[: wj.shape[1]] = b[j, 0]
+                    layers.append((wp, bp))
+                nets.append(layers)
+        return nets
+
+    @staticmethod
+    def forward_into(net: list[tuple[Tensor, Tensor]], x: Tensor, scratch: Tensor) -> Tensor:
+        """One net of :meth:`inference_nets` on ``x`` ``(n, fan_in)``, with the hidden
+        activations written into ``scratch`` ``(2, ≥ n, padded width)`` (no allocations but
+        the output's); returns ``(n, outputs)``."""
+        n = x.shape[0]
+        for k, (w, b) in enumerate(net[:-1]):
+            dst = scratch[k % 2, :n]
+            torch.addmm(b, x, w, out=dst)
+            nn.functional.leaky_relu_(dst)
+            x = dst
+        w, b = net[-1]
+        return torch.addmm(b, x, w)
+
 
 class AutoregressiveIK(nn.Module):
     """Autoregressive Gaussian-mixture model of joint configurations given an ee target.
@@ -295,8 +333,15 @@ class AutoregressiveIK(nn.Module):
         u = torch.empty((n, self.dof), device=dev, dtype=cond.dtype)
         inp = torch.empty((n, self.cond_dim + self.dof), device=dev, dtype=cond.dtype)
         inp[:, : self.cond_dim] = cond
+        nets = self.mlp.inference_nets()
+        scratch = cond.new_empty((2, n, nets[0][0][0].shape[1]))
+        # with one target for all samples the first joint's net sees the same input in every
+        # row: evaluate it once
+        shared = n > 1 and (target is None or torch.as_tensor(target).ndim == 1)
         for i in range(self.dof):
-            logw, mu, std = self._mixture(i, inp[:, : self.cond_dim + i])
+            rows = 1 if (i == 0 and shared) else n
+            out = self.mlp.forward_into(nets[i], inp[:rows, : self.cond_dim + i], scratch)
+            logw, mu, std = (t.expand(n, -1) for t in self._activate(out, self.min_std_u[i]))
             # inverse-CDF pick of the component: k = #{cumulative weights below the uniform}
             cdf = torch.cumsum(logw.exp(), dim=1)[:, :-1]
             k = (pick[:, i : i + 1] > cdf).sum(dim=1, keepdim=True)
