@@ -179,7 +179,13 @@ def test_demo_reach_cli_writes_figures(tmp_path) -> None:
     )
     assert rc == 0
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == ["box_posterior.png", "box_prior.png", "box_scores.png"]
+    assert names == [
+        "box_posterior.png",
+        "box_posterior_render.png",
+        "box_prior.png",
+        "box_prior_render.png",
+        "box_scores.png",
+    ]
 
 
 def test_train_ik_checkpoints_resumes_and_exports(tmp_path) -> None:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,14 +44,31 @@ from mace.baselines import numerical_ik
 from mace.demos import print_table
 from mace.errors import InputError
 from mace.tasks import ReachTask, scenes
+from mace.tuning import warm_up
 
-__all__ = ["SCHEDULES", "ReachEvaluation", "demo", "evaluate", "get_scene", "plot_arms"]
+__all__ = [
+    "SCHEDULES",
+    "ReachEvaluation",
+    "demo",
+    "evaluate",
+    "get_scene",
+    "plot_arms",
+    "render_arms",
+]
 
 #: The seed's tuning schedules (``mace.tune`` keyword arguments).
 SCHEDULES: dict[str, dict[str, Any]] = {
     "wall": {"steps": 1500, "samples": 64, "resample_every": 4, "lr": 2e-5, "quantile": 1 / 16},
     "window": {"steps": 1500, "samples": 64, "resample_every": 4, "lr": 2e-5, "quantile": 1 / 16},
     "box": {"steps": 500, "samples": 4096, "resample_every": 4, "lr": 1e-4, "quantile": 1 / 128},
+}
+
+#: Camera ``(distance, yaw, pitch)`` of :func:`render_arms` per scene in ``mace demo reach``:
+#: the wall from the side, the window and the box from where their openings show.
+CAMERAS: dict[str, tuple[float, float, float]] = {
+    "wall": (1.5, 0.0, -20.0),
+    "window": (1.5, 200.0, -20.0),
+    "box": (1.3, 200.0, -25.0),
 }
 
 _SCENES = {"wall": scenes.wall, "window": scenes.window, "box": scenes.open_box}
@@ -72,7 +90,9 @@ class ReachEvaluation:
         table: ``{column: {metric: value}}`` (columns prior, MACE, numerical, MACE+refine).
         result: the :class:`~mace.TuneResult` of the tuning.
         tuning_time_s: wall time of ``mace.tune`` (``extras["tuning_cpu_s"]``: its CPU
-            time, all threads — the figure that does not depend on other jobs).
+            time, all threads — the figure that does not depend on other jobs), in a warm
+            process: torch's one-time optimiser import is paid before the clock starts
+            (:func:`mace.tuning.warm_up`; its seconds are ``extras["warm_up_s"]``).
         best: ``(20, dof)`` the tuned model's best configuration of each batch (NaN rows for
             batches without a collision-free sample).
         prior_best: the same for the prior.
@@ -210,6 +230,7 @@ def evaluate(
     task = ReachTask.from_scene(sc)
     if prior is None:
         prior = priors.load("panda-ik", base_position=sc.robot.base_position).given(sc.target)
+    warm = warm_up()
     t0, c0 = time.perf_counter(), time.process_time()
     result = mace.tune(prior, task, seed=seed, progress=progress, **schedule)
     tuning = time.perf_counter() - t0
@@ -279,6 +300,7 @@ def evaluate(
             "schedule": schedule,
             "timings": result.timings,
             "tuning_cpu_s": tuning_cpu,
+            "warm_up_s": warm,
         },
     )
 
@@ -370,6 +392,105 @@ def plot_arms(
     return fig, axes
 
 
+def render_arms(
+    robot: Any,
+    obstacles: Sequence[Any],
+    configs: Any,
+    target: Any = None,
+    title: str = "",
+    ncols: int = 2,
+    size: tuple[int, int] = (480, 400),
+    camera: tuple[float, float, float] = (1.6, 35.0, -25.0),
+) -> tuple[Any, Any]:
+    """The arm in each configuration of ``configs`` ``(n, dof)`` as PyBullet draws it — its
+    visual meshes, the boxes (grey) and the target (a small red sphere) — rendered with
+    PyBullet's software renderer (``getCameraImage`` in DIRECT mode, no display needed), one
+    panel per configuration. ``camera`` is ``(distance, yaw, pitch)`` in degrees, looking at
+    the middle of the obstacles and the target. Returns ``(fig, axes)``."""
+    import pybullet as pb
+
+    from mace.plots import _pyplot
+
+    plt = _pyplot()
+    q = configs.detach().cpu().numpy() if hasattr(configs, "detach") else np.asarray(configs)
+    q = np.asarray(q, dtype=np.float64).reshape(-1, robot.dof)
+    cid = pb.connect(pb.DIRECT)
+    try:
+        body = pb.loadURDF(
+            str(robot.urdf_path),
+            basePosition=list(robot.base_position),
+            useFixedBase=True,
+            physicsClientId=cid,
+        )
+        moving, fingers = [], []
+        for j in range(pb.getNumJoints(body, physicsClientId=cid)):
+            kind = pb.getJointInfo(body, j, physicsClientId=cid)[2]
+            if kind == pb.JOINT_REVOLUTE:
+                moving.append(j)
+            elif kind == pb.JOINT_PRISMATIC:
+                fingers.append(j)
+        for j in fingers:
+            pb.resetJointState(body, j, float(robot.finger_opening), physicsClientId=cid)
+        look = [np.asarray(b.center, dtype=np.float64) for b in obstacles]
+        for b in obstacles:
+            shape = pb.createVisualShape(
+                pb.GEOM_BOX,
+                halfExtents=list(b.half_size),
+                rgbaColor=[0.62, 0.62, 0.62, 1.0],
+                physicsClientId=cid,
+            )
+            pb.createMultiBody(
+                0,
+                baseVisualShapeIndex=shape,
+                basePosition=list(b.center),
+                baseOrientation=list(b.quat_xyzw),
+                physicsClientId=cid,
+            )
+        if target is not None:
+            t = np.asarray(target, dtype=np.float64)
+            look.append(t)
+            dot = pb.createVisualShape(
+                pb.GEOM_SPHERE, radius=0.015, rgbaColor=[0.9, 0.1, 0.1, 1], physicsClientId=cid
+            )
+            pb.createMultiBody(
+                0, baseVisualShapeIndex=dot, basePosition=list(t), physicsClientId=cid
+            )
+        # between the base and the obstacles, at the arm's height
+        base = np.asarray(robot.base_position, dtype=np.float64)
+        focus = (np.mean(look, axis=0) + base) / 2 if look else base + [0.3, 0.0, 0.0]
+        focus[2] = base[2] + 0.4
+        dist, yaw, pitch = camera
+        w, h = size
+        view = pb.computeViewMatrixFromYawPitchRoll(
+            list(focus), dist, yaw, pitch, 0.0, 2, physicsClientId=cid
+        )
+        proj = pb.computeProjectionMatrixFOV(50.0, w / h, 0.05, 10.0, physicsClientId=cid)
+        images = []
+        for k in range(len(q)):
+            for j, v in zip(moving, q[k], strict=True):
+                pb.resetJointState(body, j, float(v), physicsClientId=cid)
+            img = pb.getCameraImage(
+                w, h, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=cid
+            )[2]
+            images.append(np.reshape(np.asarray(img, dtype=np.uint8), (h, w, 4))[..., :3])
+    finally:
+        pb.disconnect(cid)
+    n = max(len(images), 1)
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(
+        nrows, min(n, ncols), figsize=(4.2 * min(n, ncols), 3.6 * nrows), squeeze=False
+    )
+    flat = list(axes.ravel())
+    for ax, img in zip(flat, images, strict=False):
+        ax.imshow(img)
+    for ax in flat:
+        ax.set_axis_off()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig, flat
+
+
 def demo(
     scene: str = "wall",
     out: str | Path = "mace-demo/reach",
@@ -383,8 +504,10 @@ def demo(
 ) -> dict[str, Any]:
     """``mace demo reach``: :func:`evaluate` on one scene, then PNG figures in ``out``:
     ``<scene>_prior.png`` and ``<scene>_posterior.png`` (the arm in 4 of the best
-    configurations of the prior's and the tuned model's batches, with the obstacles and the
-    target) and ``<scene>_scores.png`` (the tuning's score curve)."""
+    configurations of the prior's and the tuned model's batches as its collision geometry,
+    with the obstacles and the target), ``<scene>_{prior,posterior}_render.png`` (the same
+    configurations rendered by PyBullet's software renderer) and ``<scene>_scores.png``
+    (the tuning's score curve)."""
     from mace import plots
 
     ev = evaluate(
@@ -412,6 +535,10 @@ def demo(
             title += " (no collision-free sample)"
         fig, _ = plot_arms(checker, q, sc.target, title=title)
         files.append(plots.save(fig, out / f"{scene}_{name}.png"))
+        fig, _ = render_arms(
+            sc.robot, sc.obstacles, q, sc.target, title=title, camera=CAMERAS[scene]
+        )
+        files.append(plots.save(fig, out / f"{scene}_{name}_render.png"))
     files.append(plots.save(ev.result.plot()[0], out / f"{scene}_scores.png"))
     print(
         f"\ntuning: {ev.tuning_time_s:.2f} s ("

@@ -31,7 +31,7 @@ from mace.errors import InputError, SimulationError
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["FORMAT_VERSION", "History", "Model", "Task", "TuneResult", "tune"]
+__all__ = ["FORMAT_VERSION", "History", "Model", "Task", "TuneResult", "tune", "warm_up"]
 
 #: Version of the layout written by :meth:`TuneResult.save`.
 FORMAT_VERSION = 1
@@ -825,6 +825,18 @@ class _BestBuffer:
 # --------------------------------------------------------------------------------------------
 # Helpers
 # --------------------------------------------------------------------------------------------
+
+
+def warm_up() -> float:
+    """Pay torch's one-time optimiser set-up now: the first step of any ``torch.optim``
+    optimiser imports ``torch._dynamo`` (≈ 1.5 s with torch 2.15), which would otherwise land
+    in the first :func:`tune` of a process. Benchmarks call this before starting the clock.
+    Returns the seconds it took (≈ 0 after the first call)."""
+    t0 = time.perf_counter()
+    p = torch.zeros(1, requires_grad=True)
+    p.grad = torch.zeros(1)
+    _adam([p], 1e-3).step()
+    return time.perf_counter() - t0
 
 
 def _adam(params: list[Tensor], lr: float) -> torch.optim.Optimizer:
