@@ -11,10 +11,19 @@
 //! 4. self-collision — the listed capsule pairs (non-adjacent links) may not overlap;
 //!    bounding spheres first, then the exact segment–segment distance.
 //!
+//! The capsules are a broad phase when links also carry their convex hulls
+//! ([`Checker::with_hulls`]): a capsule contact is then only reported once the link's hull,
+//! grown by its pad, confirms it — floor: the hull's lowest vertex within `pad + margin` of
+//! the floor; box: the hull within `pad + margin` of the box; self pair: the two hulls within
+//! `pad_i + pad_j` (the exact float64 GJK tests of [`crate::hull`]). Each link (per box, and
+//! the floor) and each link pair gets at most one hull test per configuration, however many
+//! capsules it has. Without hulls the capsules are the collision model.
+//!
 //! The end-effector position is reported for every configuration, whatever the verdict.
 
 use crate::error::{InputError, Result};
 use crate::geometry::{segment_segment_dist2, Capsule, Obb};
+use crate::hull::Hull;
 use crate::kinematics::{Chain, Pose};
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -37,6 +46,18 @@ pub struct LinkCapsule {
     pub capsule: Capsule,
 }
 
+/// A link's convex hull (in the link's frame) and the clearance it is grown by.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkHull {
+    pub link: usize,
+    pub hull: Hull,
+    /// Added to the hull in every test (≥ 0): PyBullet's collision margin, say.
+    pub pad: f64,
+}
+
+/// Slack on the hull tests' thresholds for float64 rounding (m).
+const HULL_TOL: f64 = 1e-9;
+
 /// What to check against.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
@@ -57,6 +78,11 @@ pub struct Checker {
     mids: Vec<(Vector3<f64>, f64)>,
     floor_caps: Vec<usize>,
     self_pairs: Vec<(usize, usize)>,
+    /// Per entry of `self_pairs`: its link pair, an index into `link_pairs`.
+    pair_link: Vec<usize>,
+    link_pairs: Vec<(usize, usize)>,
+    /// Per link: its hull and pad, if the hull test confirms its capsules' contacts.
+    hulls: Vec<Option<(Hull, f64)>>,
     ee_link: usize,
     boxes: Vec<(Obb, f64)>,
     floor_z: Option<f64>,
@@ -124,6 +150,8 @@ impl Checker {
             }
         }
         let mut pairs = Vec::new();
+        let mut pair_link = Vec::new();
+        let mut link_pairs = Vec::new();
         if scene.self_collision {
             for &(a, b) in self_pairs {
                 if a >= l || b >= l || a == b {
@@ -136,9 +164,11 @@ impl Checker {
                     for (j, cj) in capsules.iter().enumerate() {
                         if ci.link == a && cj.link == b {
                             pairs.push((i, j));
+                            pair_link.push(link_pairs.len());
                         }
                     }
                 }
+                link_pairs.push((a, b));
             }
         }
         let mids = capsules
@@ -165,6 +195,9 @@ impl Checker {
             mids,
             floor_caps,
             self_pairs: pairs,
+            pair_link,
+            link_pairs,
+            hulls: vec![None; l],
             ee_link,
             boxes,
             floor_z: scene.floor_z,
@@ -172,8 +205,50 @@ impl Checker {
         })
     }
 
+    /// The same checker with the links' convex hulls behind the capsules (at most one hull
+    /// per link; links without one keep the capsule verdict). The capsules stay the broad
+    /// phase: a contact they do not report is never looked at, so a collision is reported
+    /// only where both models (hull grown by its pad, capsule) make contact. Fit the
+    /// capsules around the grown hull (as `mace.robots` does) and the hull decides alone.
+    pub fn with_hulls(mut self, hulls: Vec<LinkHull>) -> Result<Checker> {
+        let l = self.chain.len();
+        let mut per_link: Vec<Option<(Hull, f64)>> = vec![None; l];
+        for (i, h) in hulls.into_iter().enumerate() {
+            if h.link >= l || !(h.pad >= 0.0 && h.pad.is_finite()) {
+                return Err(InputError::new(
+                    "hulls",
+                    format!("hull {i}: needs a link index < {l} and a finite pad ≥ 0"),
+                ));
+            }
+            if per_link[h.link].is_some() {
+                return Err(InputError::new(
+                    "hulls",
+                    format!("hull {i}: link {} already has a hull", h.link),
+                ));
+            }
+            per_link[h.link] = Some((h.hull, h.pad));
+        }
+        self.hulls = per_link;
+        Ok(self)
+    }
+
+    /// Whether any link carries a hull.
+    pub fn has_hulls(&self) -> bool {
+        self.hulls.iter().any(|h| h.is_some())
+    }
+
     pub fn chain(&self) -> &Chain {
         &self.chain
+    }
+
+    /// Scratch space for [`Checker::check_one`].
+    pub fn scratch(&self) -> Scratch {
+        Scratch {
+            poses: vec![Pose::IDENTITY; self.chain.len()],
+            world: vec![WorldCapsule::default(); self.capsules.len()],
+            cleared: vec![0; self.chain.len() * (1 + self.boxes.len()) + self.link_pairs.len()],
+            stamp: 0,
+        }
     }
 
     /// Number of capsule pairs tested for self-collision.
@@ -181,20 +256,29 @@ impl Checker {
         self.self_pairs.len()
     }
 
-    /// Checks one configuration (finite, of length `dof`); `scratch` holds `chain.len()`
-    /// poses and `world` one entry per capsule.
+    /// Checks one configuration (finite, of length `dof`) with scratch space from
+    /// [`Checker::scratch`].
     #[inline]
-    pub fn check_one(
-        &self,
-        q: &[f64],
-        poses: &mut [Pose],
-        world: &mut [WorldCapsule],
-    ) -> (Verdict, Vector3<f64>) {
+    pub fn check_one(&self, q: &[f64], s: &mut Scratch) -> (Verdict, Vector3<f64>) {
+        let Scratch {
+            poses,
+            world,
+            cleared,
+            stamp,
+        } = s;
         self.chain.fk_into(q, poses);
         let ee = poses[self.ee_link].pos;
         if !self.chain.within_limits(q) {
             return (Verdict::OutOfLimits, ee);
         }
+        // `cleared[key] == stamp`: that hull test was passed for this configuration
+        if *stamp == u32::MAX {
+            cleared.fill(0);
+            *stamp = 0;
+        }
+        *stamp += 1;
+        let stamp = *stamp;
+        let l = self.chain.len();
         for (i, c) in self.capsules.iter().enumerate() {
             let p = &poses[c.link];
             let (mid, br) = self.mids[i];
@@ -210,13 +294,29 @@ impl Checker {
             let limit = z + self.margin;
             for &i in &self.floor_caps {
                 let w = &world[i];
-                if w.a.z.min(w.b.z) - w.radius <= limit {
+                if w.a.z.min(w.b.z) - w.radius > limit {
+                    continue;
+                }
+                let link = self.capsules[i].link;
+                let Some((hull, pad)) = &self.hulls[link] else {
+                    return (Verdict::Floor, ee);
+                };
+                if cleared[link] == stamp {
+                    continue;
+                }
+                if hull.min_z(&poses[link]) - pad <= limit + HULL_TOL {
                     return (Verdict::Floor, ee);
                 }
+                cleared[link] = stamp;
             }
         }
-        for (b, br) in &self.boxes {
-            for w in world.iter() {
+        for (k, (b, br)) in self.boxes.iter().enumerate() {
+            for (i, w) in world.iter().enumerate() {
+                let link = self.capsules[i].link;
+                let key = l * (1 + k) + link;
+                if cleared[key] == stamp {
+                    continue;
+                }
                 let reach = w.bound + self.margin;
                 // bounding spheres, then the capsule's sphere against the box itself
                 if (w.mid - b.center).norm_squared() > (reach + br) * (reach + br) {
@@ -225,21 +325,52 @@ impl Checker {
                 if b.point_dist2(&w.mid) > reach * reach {
                     continue;
                 }
-                if b.segment_within(&w.a, &w.b, w.radius + self.margin) {
+                if !b.segment_within(&w.a, &w.b, w.radius + self.margin) {
+                    continue;
+                }
+                let Some((hull, pad)) = &self.hulls[link] else {
+                    return (Verdict::Obstacle, ee);
+                };
+                // the hull in the box's frame
+                let p = &poses[link];
+                let in_box = Pose {
+                    rot: b.rot.tr_mul(&p.rot),
+                    pos: b.to_local(&p.pos),
+                };
+                if hull.within_box(&in_box, &b.half, self.margin + pad + HULL_TOL) {
                     return (Verdict::Obstacle, ee);
                 }
+                cleared[key] = stamp;
             }
         }
-        for &(i, j) in &self.self_pairs {
+        let base = l * (1 + self.boxes.len());
+        for (&(i, j), &lp) in self.self_pairs.iter().zip(&self.pair_link) {
+            if cleared[base + lp] == stamp {
+                continue;
+            }
             let (u, v) = (&world[i], &world[j]);
             let reach = u.bound + v.bound;
             if (u.mid - v.mid).norm_squared() > reach * reach {
                 continue;
             }
             let r = u.radius + v.radius;
-            if segment_segment_dist2(&u.a, &u.b, &v.a, &v.b) <= r * r {
+            if segment_segment_dist2(&u.a, &u.b, &v.a, &v.b) > r * r {
+                continue;
+            }
+            let (li, lj) = self.link_pairs[lp];
+            let (Some((hi, pi)), Some((hj, pj))) = (&self.hulls[li], &self.hulls[lj]) else {
+                return (Verdict::SelfCollision, ee);
+            };
+            // link j's hull in link i's frame
+            let (a, b) = (&poses[li], &poses[lj]);
+            let rel = Pose {
+                rot: a.rot.tr_mul(&b.rot),
+                pos: a.rot.tr_mul(&(b.pos - a.pos)),
+            };
+            if hi.within_hull(hj, &rel, pi + pj + HULL_TOL) {
                 return (Verdict::SelfCollision, ee);
             }
+            cleared[base + lp] = stamp;
         }
         (Verdict::Free, ee)
     }
@@ -257,10 +388,9 @@ impl Checker {
             .zip(ee.par_chunks_mut(3 * CHUNK))
             .zip(q.par_chunks(dof * CHUNK))
             .for_each(|((vc, ec), qc)| {
-                let mut poses = vec![Pose::IDENTITY; self.chain.len()];
-                let mut world = vec![WorldCapsule::default(); self.capsules.len()];
+                let mut scratch = self.scratch();
                 for ((v, e), qq) in vc.iter_mut().zip(ec.chunks_mut(3)).zip(qc.chunks(dof)) {
-                    let (verdict, p) = self.check_one(qq, &mut poses, &mut world);
+                    let (verdict, p) = self.check_one(qq, &mut scratch);
                     *v = verdict;
                     e.copy_from_slice(p.as_slice());
                 }
@@ -288,6 +418,17 @@ impl Checker {
             })
             .collect())
     }
+}
+
+/// Per-thread working space of [`Checker::check_one`].
+#[derive(Debug, Clone)]
+pub struct Scratch {
+    poses: Vec<Pose>,
+    world: Vec<WorldCapsule>,
+    /// Per hull test (link × {floor, each box}, then link pairs): the configuration
+    /// stamp it last passed at.
+    cleared: Vec<u32>,
+    stamp: u32,
 }
 
 /// A capsule in world coordinates with its bounding sphere.
@@ -388,6 +529,86 @@ mod tests {
         s.self_collision = false;
         let (v, _) = arm(s).check_batch(&folded).unwrap();
         assert_eq!(v[0], Verdict::Free);
+    }
+
+    /// Hulls for `arm`'s three links: square prisms of half-width `w` along each capsule's
+    /// axis (inside the capsules of radius 0.05 for w < 0.035).
+    fn prisms(w: f64, pad: f64) -> Vec<LinkHull> {
+        (0..3)
+            .map(|link| {
+                let mut v = Vec::new();
+                for z in [0.0, 0.5] {
+                    for (x, y) in [(w, w), (w, -w), (-w, w), (-w, -w)] {
+                        v.push(Vector3::new(x, y, z));
+                    }
+                }
+                LinkHull {
+                    link,
+                    hull: Hull::new(&v).unwrap(),
+                    pad,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn hulls_confirm_capsule_contacts() {
+        use std::f64::consts::{FRAC_PI_2, PI};
+        let hulls = prisms(0.01, 0.001);
+        let caps = arm(scene(vec![]));
+        let with = |s: Scene| arm(s).with_hulls(hulls.clone()).unwrap();
+        let verdict = |c: &Checker, q: &[f64]| c.check_batch(q).unwrap().0[0];
+        // the prisms, grown by their pad, lie inside the capsules
+        for h in &hulls {
+            let cap = caps
+                .capsules
+                .iter()
+                .find(|k| k.link == h.link)
+                .unwrap()
+                .capsule;
+            let pts: Vec<_> = (0..h.hull.len()).map(|i| h.hull.vertex(i)).collect();
+            assert!(cap.contains_all(&pts, -(0.05 - 0.01 * 2f64.sqrt() - h.pad)));
+        }
+        assert!(with(scene(vec![])).has_hulls() && !caps.has_hulls());
+        // link 2 along +x at height 1.0, tip at x = 0.5; a plate whose face is at x = 0.53:
+        // the capsule (radius 5 cm) reaches it, the prism (tip face at 0.5) does not
+        let plate = Obb::new([0.58, 0.0, 1.0], [0.05, 0.5, 0.5], [0.0, 0.0, 0.0, 1.0]);
+        let q = [0.0, FRAC_PI_2];
+        assert_eq!(verdict(&arm(scene(vec![plate])), &q), Verdict::Obstacle);
+        assert_eq!(verdict(&with(scene(vec![plate])), &q), Verdict::Free);
+        // with a margin: contact once margin + pad ≥ the 3 cm gap
+        let mut s = scene(vec![plate]);
+        s.margin = 0.0285;
+        assert_eq!(verdict(&with(s.clone()), &q), Verdict::Free);
+        s.margin = 0.0295;
+        assert_eq!(verdict(&with(s), &q), Verdict::Obstacle);
+        // floor: link 1 tilted down by α below the horizontal, its tip 3 cm above the
+        // floor, link 2 straight up from there: the capsule reaches the floor, the prism
+        // (at most 1.5 cm below the axis) does not
+        let alpha = (0.47f64 / 0.5).asin();
+        let low = [FRAC_PI_2 + alpha, -(FRAC_PI_2 + alpha)];
+        assert_eq!(verdict(&caps, &low), Verdict::Floor);
+        assert_eq!(verdict(&with(scene(vec![])), &low), Verdict::Free);
+        assert_eq!(verdict(&with(scene(vec![])), &[2.5, 0.0]), Verdict::Floor);
+        // self-collision (pair 0–2): link 2 folded back onto the base link's top face
+        assert_eq!(
+            verdict(&with(scene(vec![])), &[0.0, 3.1]),
+            Verdict::SelfCollision
+        );
+        // folded back less far: the segments are sin(0.075) ≈ 7.5 cm apart, so the
+        // capsules (10 cm) overlap, the prisms (≥ 4.6 cm apart) do not
+        let graze = [0.0, PI - 0.15];
+        assert_eq!(verdict(&caps, &graze), Verdict::SelfCollision);
+        assert_eq!(verdict(&with(scene(vec![])), &graze), Verdict::Free);
+        // a hull on a bad link, a negative pad or two hulls for one link are refused
+        let refused = |f: &dyn Fn(&mut Vec<LinkHull>)| {
+            let mut h = prisms(0.01, 0.001);
+            f(&mut h);
+            arm(scene(vec![])).with_hulls(h).unwrap_err().arg
+        };
+        assert_eq!(refused(&|h| h[0].link = 7), "hulls");
+        assert_eq!(refused(&|h| h[1].pad = -1.0), "hulls");
+        assert_eq!(refused(&|h| h[1].link = 0), "hulls");
     }
 
     #[test]

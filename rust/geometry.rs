@@ -568,27 +568,10 @@ fn nelder_mead<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::Rng;
     use parry3d::math::{Isometry, Point, Vector};
     use parry3d::query;
     use parry3d::shape::{Capsule as PCapsule, Cuboid};
-
-    /// xorshift in [0, 1).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> f64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-        fn v(&mut self, s: f64) -> Vector3<f64> {
-            Vector3::new(
-                (self.next() - 0.5) * s,
-                (self.next() - 0.5) * s,
-                (self.next() - 0.5) * s,
-            )
-        }
-    }
 
     fn pv(v: &Vector3<f64>) -> Point<f32> {
         Point::new(v.x as f32, v.y as f32, v.z as f32)
@@ -599,12 +582,12 @@ mod tests {
         let mut rng = Rng(0x1234_5678_9abc_def1);
         for _ in 0..3000 {
             let h = Vector3::new(
-                0.05 + rng.next(),
-                0.05 + rng.next(),
-                0.05 + rng.next() * 0.2,
+                0.05 + rng.unit(),
+                0.05 + rng.unit(),
+                0.05 + rng.unit() * 0.2,
             );
             let a = rng.v(4.0);
-            let b = if rng.next() < 0.1 { a } else { rng.v(4.0) };
+            let b = if rng.unit() < 0.1 { a } else { rng.v(4.0) };
             let ours = segment_aabb_dist2(&a, &(b - a), &h, 0.0).sqrt();
             let cap = PCapsule::new(pv(&a), pv(&b), 0.0);
             let cub = Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32));
@@ -622,7 +605,7 @@ mod tests {
     fn segment_box_distance_matches_sampling() {
         let mut rng = Rng(99);
         for _ in 0..300 {
-            let h = Vector3::new(0.1 + rng.next(), 0.1 + rng.next(), 0.1 + rng.next());
+            let h = Vector3::new(0.1 + rng.unit(), 0.1 + rng.unit(), 0.1 + rng.unit());
             let a = rng.v(3.0);
             let b = rng.v(3.0);
             let ours = segment_aabb_dist2(&a, &(b - a), &h, 0.0);
@@ -686,8 +669,8 @@ mod tests {
         let rot = nalgebra::Rotation3::from_euler_angles(0.4, -0.3, 1.0);
         let pts: Vec<_> = (0..2000)
             .map(|_| {
-                let th = rng.next() * std::f64::consts::TAU;
-                let z = rng.next() - 0.5;
+                let th = rng.unit() * std::f64::consts::TAU;
+                let z = rng.unit() - 0.5;
                 rot * Vector3::new(0.1 * th.cos(), 0.1 * th.sin(), z) + Vector3::new(1.0, 2.0, 3.0)
             })
             .collect();
@@ -720,11 +703,11 @@ mod tests {
         let vol = |c: &[Capsule]| c.iter().map(|c| c.volume()).sum::<f64>();
         assert!(vol(&three) < vol(&one), "{} vs {}", vol(&three), vol(&one));
         for _ in 0..20000 {
-            let k = 2 + (rng.next() * 3.0) as usize; // segments, triangles, tetrahedra
+            let k = 2 + (rng.unit() * 3.0) as usize; // segments, triangles, tetrahedra
             let idx: Vec<usize> = (0..k)
-                .map(|_| (rng.next() * ell.len() as f64) as usize)
+                .map(|_| (rng.unit() * ell.len() as f64) as usize)
                 .collect();
-            let w: Vec<f64> = (0..k).map(|_| rng.next()).collect();
+            let w: Vec<f64> = (0..k).map(|_| rng.unit()).collect();
             let sum: f64 = w.iter().sum();
             let p = idx
                 .iter()

@@ -12,6 +12,7 @@ pub mod chamfer;
 pub mod contacts;
 pub mod error;
 pub mod geometry;
+pub mod hull;
 pub mod kinematics;
 pub mod knn;
 pub mod layout;

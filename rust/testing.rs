@@ -21,3 +21,25 @@ pub fn cloud_f32(seed: u64, n: usize, scale: f64) -> Vec<f32> {
         .map(|v| v as f32)
         .collect()
 }
+
+/// xorshift64 for tests: `Rng(seed)` with a non-zero seed.
+pub struct Rng(pub u64);
+
+impl Rng {
+    /// Uniform in `[0, 1)`.
+    pub fn unit(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// A vector with coordinates uniform in `[-s/2, s/2)`.
+    pub fn v(&mut self, s: f64) -> nalgebra::Vector3<f64> {
+        nalgebra::Vector3::new(
+            (self.unit() - 0.5) * s,
+            (self.unit() - 0.5) * s,
+            (self.unit() - 0.5) * s,
+        )
+    }
+}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -138,13 +139,70 @@ def test_checker_verdicts(panda: Panda) -> None:
     assert isinstance(c, torch.Tensor) and c.dtype == torch.bool and e.dtype == torch.float32
 
 
-def test_margin_grows_the_clearance(panda: Panda) -> None:
+def _world_hull_z(robot: Panda, q: np.ndarray) -> tuple[float, float]:
+    """Lowest and highest world z of the arm's hulls, grown by their pads, at ``q``."""
+    poses = robot.fk(q)
+    h = robot.hulls
+    lo, hi = np.inf, -np.inf
+    for i, link in enumerate(h.link):
+        z = h.of(i) @ poses[link, 2, :3] + poses[link, 2, 3]
+        lo, hi = min(lo, z.min() - h.pad[i]), max(hi, z.max() + h.pad[i])
+    return float(lo), float(hi)
+
+
+@pytest.mark.parametrize("geometry", ["capsules", "hull"])
+def test_margin_grows_the_clearance(panda: Panda, geometry: str) -> None:
     q = np.array(READY)
-    caps = ArmChecker(panda).world_capsules(q)
-    top = np.max(np.maximum(caps[0][:, 2], caps[1][:, 2]) + caps[2])
+    if geometry == "capsules":
+        caps = ArmChecker(panda).world_capsules(q)
+        top = np.max(np.maximum(caps[0][:, 2], caps[1][:, 2]) + caps[2])
+    else:
+        top = _world_hull_z(panda, q)[1]
     plate = Box((0.0, 0.0, top + 0.02 + 0.005), (2.0, 2.0, 0.01))
-    assert not ArmChecker(panda, [plate], margin=0.019).check(q)[0]
-    assert ArmChecker(panda, [plate], margin=0.021).check(q)[0]
+    assert not ArmChecker(panda, [plate], margin=0.019, geometry=geometry).check(q)[0]
+    assert ArmChecker(panda, [plate], margin=0.021, geometry=geometry).check(q)[0]
+
+
+def test_hulls_are_the_mesh_hulls(panda: Panda) -> None:
+    from scipy.spatial import ConvexHull
+
+    h = panda.hulls
+    caps = panda.capsules
+    assert h.link.tolist() == sorted(set(caps.link.tolist()))
+    margin = mace.robots.HULL_MARGIN
+    assert np.all(h.pad >= margin) and np.all(h.pad < margin + 1e-6)
+    for i, link in enumerate(h.link):
+        v = panda.link_vertices(panda.link_names[link])
+        hv = h.of(i)
+        # the hull's vertices are mesh vertices, and the mesh lies inside their hull
+        assert all((v == p).all(axis=1).any() for p in hv)
+        eq = ConvexHull(hv).equations
+        assert np.max(v @ eq[:, :3].T + eq[:, 3]) < 1e-6
+        # ... and inside the capsules around it: the capsules can serve as the broad phase
+        assert _inside(caps, link, hv, shrink=h.pad[i] - 1e-6).all()
+
+
+def test_hulls_are_tighter_than_capsules(panda: Panda) -> None:
+    q = np.array(READY)
+    # the arm hangs its fingers down: a floor-wide plate just under the fingertips' hull
+    # is within the capsules (hand radius 5 cm) but clear of the hulls
+    caps = ArmChecker(panda).world_capsules(q)
+    caps_low = float(np.min(np.minimum(caps[0][:, 2], caps[1][:, 2]) - caps[2]))
+    hull_low = _world_hull_z(panda, q)[0]
+    assert hull_low - caps_low > 0.01
+    plate = Box((0.0, 0.0, hull_low - 0.002 - 0.005), (2.0, 2.0, 0.01))
+    hull = ArmChecker(panda, [plate], floor=False).check_detailed(q)
+    capsules = ArmChecker(panda, [plate], floor=False, geometry="capsules").check_detailed(q)
+    assert int(hull.verdict) == mace.collision.FREE
+    assert int(capsules.verdict) == mace.collision.OBSTACLE
+    raised = Box((0.0, 0.0, hull_low + 0.001 - 0.005), (2.0, 2.0, 0.01))
+    assert ArmChecker(panda, [raised], floor=False).check(q)[0]
+    # on random configurations the hulls never collide where the capsules are free
+    qs = panda.random_configurations(2000, seed=4)
+    for kw in ({"obstacles": [plate]}, {"floor": True}, {"self_collision": True}):
+        a = ArmChecker(panda, **kw).check(qs)[0]
+        b = ArmChecker(panda, geometry="capsules", **kw).check(qs)[0]
+        assert not np.any(a & ~b) and np.sum(b & ~a) > 0
 
 
 def test_box_quaternion_is_normalised() -> None:
@@ -192,6 +250,11 @@ def test_bad_checker_and_robot_arguments(panda: Panda) -> None:
         ArmChecker(panda, margin=math.nan)
     with pytest.raises(mace.InputError, match="obstacles"):
         ArmChecker(panda, [((0, 0, 0), (1, 1, 1))])  # type: ignore[list-item]
+    for geometry in ("mesh", "Hull", None, 3):
+        with pytest.raises(mace.InputError, match="geometry"):
+            ArmChecker(panda, geometry=geometry)  # type: ignore[arg-type]
+    assert isinstance(mace.InputError("x"), ValueError)
+    assert "geometry='capsules'" in repr(ArmChecker(panda, geometry="capsules"))
     with pytest.raises(mace.InputError, match="base_position"):
         Panda(base_position=(0, 0))
     with pytest.raises(mace.InputError, match="base_position"):
@@ -204,48 +267,65 @@ def test_bad_checker_and_robot_arguments(panda: Panda) -> None:
         ReachTask((0, 0), [])
 
 
+def _core_checker(panda: Panda, half: np.ndarray, quat: np.ndarray, *hulls: Any) -> Any:
+    """A bare core checker with one box and no capsules."""
+    return _core.ArmCollisionChecker(
+        panda._chain,
+        np.zeros(0, np.int64),
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+        np.zeros(0),
+        np.zeros(13, bool),
+        np.zeros((0, 2), np.int64),
+        12,
+        np.zeros((1, 3)),
+        half,
+        quat,
+        0.0,
+        True,
+        0.0,
+        *hulls,
+    )
+
+
 def test_core_refuses_bad_arrays(panda: Panda) -> None:
     # the Rust layer re-checks what the wrappers hand it
+    unit, ones = np.array([[0.0, 0.0, 0.0, 1.0]]), np.ones((1, 3))
     with pytest.raises(mace.InputError, match="box_quats_xyzw"):
-        _core.ArmCollisionChecker(
-            panda._chain,
-            np.zeros(0, np.int64),
-            np.zeros((0, 3)),
-            np.zeros((0, 3)),
-            np.zeros(0),
-            np.zeros(13, bool),
-            np.zeros((0, 2), np.int64),
-            12,
-            np.zeros((1, 3)),
-            np.ones((1, 3)),
-            np.array([[0.0, 0.0, 0.0, 2.0]]),
-            0.0,
-            True,
-            0.0,
-        )
+        _core_checker(panda, ones, np.array([[0.0, 0.0, 0.0, 2.0]]))
     with pytest.raises(mace.InputError, match="obstacles"):
-        _core.ArmCollisionChecker(
-            panda._chain,
-            np.zeros(0, np.int64),
-            np.zeros((0, 3)),
-            np.zeros((0, 3)),
-            np.zeros(0),
-            np.zeros(13, bool),
-            np.zeros((0, 2), np.int64),
-            12,
-            np.zeros((1, 3)),
-            -np.ones((1, 3)),
-            np.array([[0.0, 0.0, 0.0, 1.0]]),
-            0.0,
-            True,
-            0.0,
-        )
+        _core_checker(panda, -ones, unit)
+    i64 = np.int64
+    good = (np.array([3], i64), np.array([4], i64), np.eye(4, 3), np.array([0.001]))
+    assert _core_checker(panda, ones, unit, *good).has_hulls
+    assert not _core_checker(panda, ones, unit).has_hulls
+    bad = [
+        (good[:3], "hull_links"),  # all four or none
+        ((np.array([3], i64), np.array([3], i64), *good[2:]), "hull_sizes"),
+        ((np.array([3], i64), np.array([0], i64), *good[2:]), "hull_sizes"),
+        ((np.array([3, 4], i64), *good[1:]), "hull_sizes"),
+        ((*good[:2], np.full((4, 3), np.nan), good[3]), "hull_vertices"),
+        ((*good[:2], np.eye(4), good[3]), "hull_vertices"),
+        ((np.array([-1], i64), *good[1:]), "hull_links"),
+        ((np.array([13], i64), *good[1:]), "hulls"),
+        ((*good[:3], np.array([-0.1])), "hulls"),
+    ]
+    for args, arg in bad:
+        with pytest.raises(mace.InputError, match=arg):
+            _core_checker(panda, ones, unit, *args)
     with pytest.raises(mace.InputError, match="q"):
         panda._chain.fk(np.zeros((3, 5)))
     with pytest.raises(mace.InputError, match="points"):
         _core.fit_capsules(np.zeros((0, 3)), 1, 0.0)
     with pytest.raises(mace.InputError, match="pieces"):
         _core.fit_capsules(np.zeros((4, 3)), 0, 0.0)
+    with pytest.raises(mace.InputError, match="points"):
+        _core.hull_vertices(np.zeros((0, 3)))
+    with pytest.raises(mace.InputError, match="points"):
+        _core.hull_vertices(np.full((5, 3), np.inf))
+    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    verts, excess = _core.hull_vertices(np.vstack([cube, np.full((3, 3), 0.5)]))
+    assert sorted(map(tuple, verts)) == sorted(map(tuple, cube)) and excess < 1e-9
 
 
 def test_rust_panic_becomes_runtime_error() -> None:

@@ -3,9 +3,11 @@
 - FK of every link against ``getLinkState(computeForwardKinematics=True)``: ≤ 1e-5 m and
   ≤ 1e-5 rad on 1000 random configurations.
 - Collisions against ``getClosestPoints(distance=0)`` with the real (convex-hull) meshes on
-  20 random box scenes × 500 configurations, floor included: no configuration PyBullet
-  finds in contact may be reported free; the opposite (conservative) rate must stay ≤ 10%.
-- Self-collision of the tested link pairs: same rule, no misses.
+  20 random box scenes × 500 configurations, floor included, and on the paper's three
+  scenes: no configuration PyBullet finds in contact may be reported free, by either
+  collision model; the opposite (conservative) rate must stay ≤ 1% of the PyBullet-free
+  configurations with the hulls (the default), ≤ 10% with the capsules alone.
+- Self-collision of the tested link pairs: same rules.
 
 The larger versions (``-m slow``) use 5000 configurations and 100 scenes.
 """
@@ -23,6 +25,32 @@ from mace.scoring import ArmChecker, Box
 p = pytest.importorskip("pybullet")
 
 FINGERS = (9, 10)  # PyBullet joint indices of the two finger joints
+
+#: Largest false-positive rate (mace contact, PyBullet free; of the PyBullet-free
+#: configurations) each collision model may show.
+MAX_FALSE_POSITIVES = {"hull": 0.01, "capsules": 0.10}
+
+
+def _compare(label: str, theirs: np.ndarray, ours: dict[str, np.ndarray]) -> None:
+    """Prints and asserts misses (PyBullet contact, mace free: none allowed) and false
+    positives of each geometry."""
+    free = max(int(np.sum(~theirs)), 1)
+    for geometry, hit in ours.items():
+        misses = int(np.sum(theirs & ~hit))
+        fp = int(np.sum(~theirs & hit))
+        print(
+            f"{label} [{geometry}]: PyBullet contact {theirs.mean():.1%}, mace {hit.mean():.1%}, "
+            f"misses {misses}, false positives {fp} ({fp / free:.2%} of PyBullet-free)"
+        )
+        assert misses == 0, (label, geometry)
+        assert fp / free <= MAX_FALSE_POSITIVES[geometry], (label, geometry)
+
+
+def _check_both(robot: Panda, q: np.ndarray, **kwargs: object) -> dict[str, np.ndarray]:
+    return {
+        g: ArmChecker(robot, geometry=g, **kwargs).check(q)[0]  # type: ignore[arg-type]
+        for g in ("hull", "capsules")
+    }
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +132,8 @@ def _collision_parity(bullet: tuple[int, int, Panda], scenes: int, configs: int)
     floor_shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.5], physicsClientId=cid)
     floor = p.createMultiBody(0, floor_shape, basePosition=[0, 0, -0.5], physicsClientId=cid)
     rng = np.random.default_rng(2024)
-    misses = false_pos = pb_free = pb_hits = 0
+    theirs_all: list[np.ndarray] = []
+    ours_all: dict[str, list[np.ndarray]] = {"hull": [], "capsules": []}
     try:
         for s in range(scenes):
             boxes = _random_scene(rng)
@@ -123,7 +152,8 @@ def _collision_parity(bullet: tuple[int, int, Panda], scenes: int, configs: int)
                     )
                 )
             q = robot.random_configurations(configs, seed=100 + s)
-            ours, _ = ArmChecker(robot, boxes, floor=True, self_collision=False).check(q)
+            for g, hit in _check_both(robot, q, obstacles=boxes, self_collision=False).items():
+                ours_all[g].append(hit)
             theirs = np.zeros(configs, dtype=bool)
             for k in range(configs):
                 _set(cid, body, q[k], robot.finger_opening)
@@ -132,22 +162,18 @@ def _collision_parity(bullet: tuple[int, int, Panda], scenes: int, configs: int)
                     pts = p.getClosestPoints(body, floor, 0.0, physicsClientId=cid)
                     hit = any(pt[3] != -1 for pt in pts)
                 theirs[k] = hit
+            theirs_all.append(theirs)
             for o in bodies:
                 p.removeBody(o, physicsClientId=cid)
-            misses += int(np.sum(theirs & ~ours))
-            false_pos += int(np.sum(~theirs & ours))
-            pb_free += int(np.sum(~theirs))
-            pb_hits += int(np.sum(theirs))
     finally:
         p.removeBody(floor, physicsClientId=cid)
-    rate = false_pos / max(pb_free, 1)
-    print(
-        f"collision parity, {scenes} scenes x {configs}: PyBullet contacts {pb_hits}, "
-        f"misses {misses}, false positives {false_pos} ({rate:.2%} of PyBullet-free)"
+    theirs = np.concatenate(theirs_all)
+    assert theirs.mean() > 0.1  # the scenes do get in the way
+    _compare(
+        f"boxes + floor, {scenes} scenes x {configs}",
+        theirs,
+        {g: np.concatenate(v) for g, v in ours_all.items()},
     )
-    assert pb_hits > 0.1 * scenes * configs  # the scenes do get in the way
-    assert misses == 0
-    assert rate <= 0.10
 
 
 def test_box_collisions_match_pybullet(bullet: tuple[int, int, Panda]) -> None:
@@ -184,7 +210,7 @@ def test_paper_scenes_match_pybullet(bullet: tuple[int, int, Panda], name: str) 
         )
     try:
         q = robot.random_configurations(1000, seed=7)
-        ours, _ = ArmChecker(robot, scene.obstacles, floor=False, self_collision=False).check(q)
+        ours = _check_both(robot, q, obstacles=scene.obstacles, floor=False, self_collision=False)
         theirs = np.zeros(len(q), dtype=bool)
         for k in range(len(q)):
             _set(cid, body, q[k], robot.finger_opening)
@@ -192,18 +218,17 @@ def test_paper_scenes_match_pybullet(bullet: tuple[int, int, Panda], name: str) 
     finally:
         for o in [*bodies, body]:
             p.removeBody(o, physicsClientId=cid)
-    fp = np.sum(ours & ~theirs) / max(np.sum(~theirs), 1)
-    print(f"{name}: PyBullet contact {theirs.mean():.1%}, ours {ours.mean():.1%}, fp {fp:.1%}")
     assert theirs.any()
-    assert not np.any(theirs & ~ours)
-    assert fp <= 0.10
+    _compare(f"{name}, 1000 configs", theirs, ours)
 
 
-def test_self_collisions_are_conservative(bullet: tuple[int, int, Panda]) -> None:
+def _self_parity(bullet: tuple[int, int, Panda], n: int) -> None:
     cid, body, robot = bullet
-    q = robot.random_configurations(1000, seed=5)
-    _, _, verdict = ArmChecker(robot, floor=False, self_collision=True).check_detailed(q)
-    ours = verdict == 4
+    q = robot.random_configurations(n, seed=5)
+    ours = {
+        g: ArmChecker(robot, floor=False, geometry=g).check_detailed(q).verdict == 4
+        for g in ("hull", "capsules")
+    }
     index = {n: i - 1 for i, n in enumerate(robot.link_names)}  # PyBullet link indices
     pairs = [(index[a], index[b]) for a, b in robot.self_collision_pairs]
     theirs = np.zeros(len(q), dtype=bool)
@@ -212,6 +237,17 @@ def test_self_collisions_are_conservative(bullet: tuple[int, int, Panda]) -> Non
         theirs[k] = any(
             p.getClosestPoints(body, body, 0.0, a, b, physicsClientId=cid) for a, b in pairs
         )
-    misses = int(np.sum(theirs & ~ours))
-    print(f"self-collision: PyBullet {theirs.mean():.1%}, ours {ours.mean():.1%}, misses {misses}")
+    _compare(f"self-collision, {n} configs", theirs, {"hull": ours["hull"]})
+    # the capsules alone: no misses, but about twice PyBullet's rate
+    misses = int(np.sum(theirs & ~ours["capsules"]))
+    print(f"self-collision [capsules]: mace {ours['capsules'].mean():.1%}, misses {misses}")
     assert misses == 0
+
+
+def test_self_collisions_are_conservative(bullet: tuple[int, int, Panda]) -> None:
+    _self_parity(bullet, 1000)
+
+
+@pytest.mark.slow
+def test_self_collisions_are_conservative_large(bullet: tuple[int, int, Panda]) -> None:
+    _self_parity(bullet, 10000)

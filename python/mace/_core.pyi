@@ -15,6 +15,7 @@ __all__ = [
     "finger_contacts",
     "finger_contacts_mesh",
     "fit_capsules",
+    "hull_vertices",
     "knn",
     "num_threads",
     "simd_level",
@@ -101,9 +102,15 @@ class ArmCollisionChecker:
         floor_z: float | None,
         self_collision: bool,
         margin: float,
+        hull_links: npt.NDArray[np.int64] | None = None,
+        hull_sizes: npt.NDArray[np.int64] | None = None,
+        hull_vertices: npt.NDArray[np.float64] | None = None,
+        hull_pads: npt.NDArray[np.float64] | None = None,
     ) -> ArmCollisionChecker: ...
     @property
     def num_self_pairs(self) -> int: ...
+    @property
+    def has_hulls(self) -> bool: ...
     def check(
         self, q: npt.NDArray[np.float64]
     ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64], npt.NDArray[np.uint8]]: ...
@@ -114,3 +121,4 @@ class ArmCollisionChecker:
 def fit_capsules(
     points: npt.NDArray[np.float64], pieces: int, pad: float
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+def hull_vertices(points: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], float]: ...

@@ -125,6 +125,7 @@ def numerical_ik(
     chunk: int = 8,
     floor: bool = True,
     self_collision: bool = True,
+    geometry: str = "hull",
     checker: ArmChecker | None = None,
 ) -> IKSolution:
     """A collision-free inverse-kinematics solution by damped least squares with restarts.
@@ -146,7 +147,7 @@ def numerical_ik(
         initial: ``(n, dof)`` starting configurations tried first (e.g. MACE samples).
         iterations, damping: of :func:`damped_least_squares`.
         chunk: starts solved together.
-        floor, self_collision: as for :class:`~mace.scoring.ArmChecker`.
+        floor, self_collision, geometry: as for :class:`~mace.scoring.ArmChecker`.
         checker: a ready checker (its robot and obstacles replace ``robot``/``obstacles``).
 
     Raises:
@@ -164,7 +165,9 @@ def numerical_ik(
             raise InputError(f"{name}: expected a positive number, got {v!r}")
     if checker is None:
         robot = robot if robot is not None else Panda(base_position=(-0.6, 0.0, 0.0))
-        checker = ArmChecker(robot, obstacles, floor=floor, self_collision=self_collision)
+        checker = ArmChecker(
+            robot, obstacles, floor=floor, self_collision=self_collision, geometry=geometry
+        )
     robot = checker.robot
     if initial is None:
         init = np.zeros((0, robot.dof))

@@ -3,11 +3,14 @@
 Public names are re-exported by :mod:`mace.scoring`: :class:`Box`, :class:`ArmChecker`,
 :class:`ArmCheck` and the verdict codes.
 
-Geometry: the arm is a set of capsules fitted to its links' collision meshes (see
-:mod:`mace.robots`); obstacles are oriented boxes; the floor is the plane ``z = 0``. All
-tests are exact distance computations in float64 (segment–box and segment–segment), with
-bounding-sphere rejection first. One call checks a whole batch, multi-threaded, with the
-GIL released.
+Geometry (``geometry=``): each link is the convex hull of its collision mesh grown by
+PyBullet's 1 mm margin (``"hull"``, the default: the shape PyBullet collides), behind a broad
+phase of capsules fitted around it; or the capsules alone (``"capsules"``: faster, looser —
+the hand's capsule has a 5 cm radius). See :mod:`mace.robots`. Obstacles are oriented
+boxes; the floor is the plane ``z = 0``. Every test is an exact distance computation in
+float64 — segment–box and segment–segment for the capsules (after bounding spheres), GJK
+on the hull vertices for the hulls — conservative with respect to PyBullet. One call checks
+a whole batch, multi-threaded, with the GIL released.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from mace.robots import UrdfRobot
 __all__ = [
     "FLOOR",
     "FREE",
+    "GEOMETRIES",
     "OBSTACLE",
     "OUT_OF_LIMITS",
     "SELF_COLLISION",
@@ -37,6 +41,9 @@ __all__ = [
 
 #: Verdict codes of :meth:`ArmChecker.check_detailed` (the first problem found, in this order).
 FREE, OUT_OF_LIMITS, FLOOR, OBSTACLE, SELF_COLLISION = 0, 1, 2, 3, 4
+
+#: The collision models :class:`ArmChecker` offers (``geometry=``).
+GEOMETRIES = ("hull", "capsules")
 
 
 def _vector(value: Any, n: int, arg: str) -> tuple[float, ...]:
@@ -126,6 +133,14 @@ class ArmChecker:
         self_collision: check pairs of non-adjacent links
             (:attr:`~mace.robots.UrdfRobot.self_collision_pairs`).
         margin: clearance (m, ≥ 0) the arm must keep from obstacles and the floor.
+        geometry: the links' collision shapes. ``"hull"`` (default): the convex hull of each
+            link's collision mesh grown by :data:`~mace.robots.HULL_MARGIN` (PyBullet's
+            shape and margin, with 0.1 mm to spare), every capsule contact confirmed on the
+            hulls by an exact GJK test. ``"capsules"``: the fitted capsules alone
+            (:attr:`~mace.robots.UrdfRobot.capsules`) — about 2× faster on random
+            configurations, but they report contact where the hulls are centimetres apart
+            (the hand's capsule has a 5 cm radius). Both never report free where PyBullet's
+            ``getClosestPoints`` finds contact.
 
     Configurations outside the joint limits are reported as colliding (``collides`` is
     ``True``; :meth:`check_detailed` tells them apart with the ``OUT_OF_LIMITS`` verdict).
@@ -139,6 +154,7 @@ class ArmChecker:
         floor: bool = True,
         self_collision: bool = True,
         margin: float = 0.0,
+        geometry: str = "hull",
     ) -> None:
         if not isinstance(robot, UrdfRobot):
             raise InputError(f"robot: expected a mace.robots robot, got {type(robot).__name__}")
@@ -150,7 +166,10 @@ class ArmChecker:
             raise InputError(f"margin: expected a number, got {margin!r}")
         if not (math.isfinite(margin) and margin >= 0):
             raise InputError(f"margin: expected a finite number ≥ 0, got {margin!r}")
+        if not isinstance(geometry, str) or geometry not in GEOMETRIES:
+            raise InputError(f"geometry: expected one of {GEOMETRIES}, got {geometry!r}")
         self.robot = robot
+        self.geometry = geometry
         self.obstacles: tuple[Box, ...] = tuple(boxes)
         self.floor = bool(floor)
         self.self_collision = bool(self_collision)
@@ -166,6 +185,10 @@ class ArmChecker:
         centers = np.array([b.center for b in boxes], dtype=np.float64).reshape(n, 3)
         halves = np.array([b.half_size for b in boxes], dtype=np.float64).reshape(n, 3)
         quats = np.array([b.quat_xyzw for b in boxes], dtype=np.float64).reshape(n, 4)
+        hull_args: tuple[np.ndarray, ...] = ()
+        if geometry == "hull":
+            h = robot.hulls
+            hull_args = (h.link, np.diff(h.offsets), h.vertices, h.pad)
         self._core = _core.ArmCollisionChecker(
             robot._chain,
             caps.link,
@@ -181,6 +204,7 @@ class ArmChecker:
             0.0 if self.floor else None,
             self.self_collision,
             self.margin,
+            *hull_args,
         )
 
     def check_detailed(self, q: Any) -> ArmCheck:
@@ -218,7 +242,8 @@ class ArmChecker:
 
     def world_capsules(self, q: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The arm's capsules in world coordinates for one configuration ``(dof,)``:
-        ``(a (C, 3), b (C, 3), radius (C,))`` — for plots and debugging."""
+        ``(a (C, 3), b (C, 3), radius (C,))`` — for plots and debugging (with
+        ``geometry="hull"`` they are the broad phase, not the collision shape)."""
         arr, _ = float_array(q, "q", dtype=np.dtype(np.float64))
         if arr.shape != (self.robot.dof,):
             raise InputError(f"q: expected shape ({self.robot.dof},), got {arr.shape}")
@@ -227,5 +252,6 @@ class ArmChecker:
     def __repr__(self) -> str:
         return (
             f"ArmChecker({self.robot!r}, {len(self.obstacles)} boxes, floor={self.floor}, "
-            f"self_collision={self.self_collision}, margin={self.margin})"
+            f"self_collision={self.self_collision}, margin={self.margin}, "
+            f"geometry={self.geometry!r})"
         )

@@ -11,12 +11,14 @@ parent index, joint origin ``xyz``/``rpy``, axis and type per link, in topologic
 multi-threaded, with the GIL released. Joints can be *held* at a constant value (the Panda's
 fingers are held open at 0.04 m); the remaining moving joints are the configuration.
 
-Collision geometry: every link with collision meshes gets one capsule, fitted (in Rust) as
-the smallest-volume capsule containing every mesh vertex, then grown by
-:data:`HULL_MARGIN` — PyBullet inflates convex-hull collision shapes by 1 mm, so this keeps
-the capsules conservative with respect to PyBullet's contacts too. Capsules contain the
-convex hull of the vertices (capsules are convex), which is the shape PyBullet collides.
-The fit takes well under a second and is cached per process.
+Collision geometry: PyBullet collides the convex hull of each link's collision mesh, grown
+by a 1 mm margin. Every link with collision meshes gets that hull (:attr:`UrdfRobot.hulls`:
+the hull's vertices, computed in Rust, grown by :data:`HULL_MARGIN`) and one or more
+capsules around it (:attr:`UrdfRobot.capsules`: the smallest-volume capsule containing every
+hull vertex, grown by :data:`HULL_MARGIN`). The capsules are the checker's fast broad phase,
+the hulls its exact narrow phase (:class:`mace.scoring.ArmChecker`, ``geometry="hull"``);
+both are conservative with respect to PyBullet's contacts. Both are computed in well under
+a second and cached per process.
 """
 
 from __future__ import annotations
@@ -36,10 +38,10 @@ from mace import _core
 from mace._arrays import Origin, float_array
 from mace.errors import InputError
 
-__all__ = ["HULL_MARGIN", "Capsules", "Panda", "UrdfRobot", "load_mesh_vertices"]
+__all__ = ["HULL_MARGIN", "Capsules", "Hulls", "Panda", "UrdfRobot", "load_mesh_vertices"]
 
-#: Padding added to every fitted capsule (m): PyBullet's 1 mm collision margin on convex
-#: hulls plus 0.1 mm of slack for rounding.
+#: Padding added to every fitted capsule and every hull (m): PyBullet's 1 mm collision
+#: margin on convex hulls plus 0.1 mm of slack for rounding.
 HULL_MARGIN = 0.0011
 
 _FIXED, _REVOLUTE, _PRISMATIC = 0, 1, 2
@@ -55,6 +57,22 @@ class Capsules:
     a: np.ndarray  # (C, 3) float64
     b: np.ndarray  # (C, 3) float64
     radius: np.ndarray  # (C,) float64
+
+
+@dataclass(frozen=True)
+class Hulls:
+    """Convex hulls in link frames: hull ``i`` belongs to link ``link[i]`` and is the convex
+    hull of ``vertices[offsets[i]:offsets[i + 1]]`` (link coordinates), grown by ``pad[i]``
+    (:data:`HULL_MARGIN`, plus the float32 hull's worst excess — ≈ 0)."""
+
+    link: np.ndarray  # (H,) int64
+    offsets: np.ndarray  # (H + 1,) int64
+    vertices: np.ndarray  # (V, 3) float64
+    pad: np.ndarray  # (H,) float64
+
+    def of(self, i: int) -> np.ndarray:
+        """Vertices ``(n, 3)`` of hull ``i``."""
+        return self.vertices[self.offsets[i] : self.offsets[i + 1]]
 
 
 @dataclass(frozen=True)
@@ -409,6 +427,13 @@ class UrdfRobot:
         return Capsules(link=link, a=a, b=b, radius=r)
 
     @property
+    def hulls(self) -> Hulls:
+        """Convex hulls of every link with collision geometry (cached per URDF file): the
+        vertices of the hull of :meth:`link_vertices`, the shape PyBullet collides."""
+        link, offsets, verts, pad = _hulls(str(self.urdf_path.resolve()), self.link_names, self)
+        return Hulls(link=link, offsets=offsets, vertices=verts, pad=pad)
+
+    @property
     def self_collision_pairs(self) -> list[tuple[str, str]]:
         """Link pairs tested for self-collision.
 
@@ -478,6 +503,35 @@ def _fit_capsules(
     return _CAPSULE_CACHE[key]
 
 
+_HULL_CACHE: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _hulls(
+    key: str, link_names: tuple[str, ...], robot: UrdfRobot
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    if key not in _HULL_CACHE:
+        links, parts, pads = [], [], []
+        for i, name in enumerate(link_names):
+            v = robot.link_vertices(name)
+            if v is None:
+                continue
+            verts, excess = _core.hull_vertices(np.ascontiguousarray(v, dtype=np.float64))
+            links.append(i)
+            parts.append(verts)
+            pads.append(HULL_MARGIN + excess)
+        sizes = [len(p) for p in parts]
+        out = (
+            np.array(links, dtype=np.int64),
+            np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
+            np.concatenate(parts).reshape(-1, 3) if parts else np.zeros((0, 3)),
+            np.array(pads, dtype=np.float64),
+        )
+        for arr in out:
+            arr.setflags(write=False)
+        _HULL_CACHE[key] = out
+    return _HULL_CACHE[key]
+
+
 def panda_urdf() -> Path:
     """Path of ``franka_panda/panda.urdf`` in ``pybullet_data``."""
     try:
@@ -498,12 +552,14 @@ class Panda(UrdfRobot):
     Self-collision: every pair of links is tested except links rigidly attached to each
     other (link7, link8, the hand and the fingers are one body) and links of adjacent bodies
     — no further Panda-specific exclusions (39 link pairs; :attr:`self_collision_pairs`).
-    The capsules are conservative: on uniform random configurations PyBullet's convex hulls
-    self-collide in about 17% of them, the capsules in about 36% (never fewer), most of the
-    surplus being the wrist (link5 against link7 / the hand) at small joint-6 angles.
-    Link7 (a squat flange, badly served by one capsule) is covered by two by default, which
-    brings the capsules' rate to about 36%. ``capsule_pieces={"panda_link5": 2, ...}``
-    chooses the number per link (replacing the default; tighter, slower to fit and check).
+    The capsules alone are conservative but loose: on uniform random configurations
+    PyBullet's convex hulls self-collide in about 17% of them, the capsules in about 36%
+    (never fewer), most of the surplus being the wrist (link5 against link7 / the hand) at
+    small joint-6 angles; the checker's default ``geometry="hull"`` confirms each capsule
+    contact on the hulls (:attr:`hulls`), as PyBullet does. Link7 (a squat flange, badly
+    served by one capsule) is covered by two capsules by default.
+    ``capsule_pieces={"panda_link5": 2, ...}`` chooses the number per link (replacing the
+    default; tighter, slower to fit and check).
 
     Args:
         base_position: world position of ``panda_link0`` (no rotation).

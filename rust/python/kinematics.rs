@@ -1,10 +1,11 @@
 //! Bindings of the arm kinematics and collision core (`KinematicChain`, `ArmCollisionChecker`,
-//! `fit_capsule`). The Python wrappers (`mace.robots`, `mace.scoring`) hand in float64
+//! `fit_capsules`, `hull_vertices`). The Python wrappers (`mace.robots`, `mace.scoring`) hand in float64
 //! C-contiguous arrays of the right shapes; everything is re-checked here.
 
 use super::{detached, input_error, InputError};
-use crate::arm::{Checker, LinkCapsule, Scene, Verdict};
+use crate::arm::{Checker, LinkCapsule, LinkHull, Scene, Verdict};
 use crate::geometry::{fit_capsules as core_fit_capsules, Capsule, Obb};
+use crate::hull::{hull_vertices as core_hull_vertices, Hull};
 use crate::kinematics::{Chain, JointKind, LinkSpec, Source};
 use nalgebra::Vector3;
 use numpy::ndarray::{Array2, Array4};
@@ -193,14 +194,80 @@ fn fit_capsules<'py>(
             "pieces: expected 1 to 8, got {pieces}"
         )));
     }
-    let p = rows("points", &points, None, 3)?;
-    let pts: Vec<Vector3<f64>> = p
-        .chunks(3)
-        .map(|c| Vector3::new(c[0], c[1], c[2]))
-        .collect();
+    let pts = points_of("points", &points)?;
     let caps = detached(py, || core_fit_capsules(&pts, pieces, pad))?
         .ok_or_else(|| InputError::new_err("points: expected at least one point, all finite"))?;
     capsule_arrays(py, &caps)
+}
+
+fn points_of(arg: &'static str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Vector3<f64>>> {
+    Ok(rows(arg, a, None, 3)?
+        .chunks(3)
+        .map(|c| Vector3::new(c[0], c[1], c[2]))
+        .collect())
+}
+
+/// The vertices of the convex hull of `points` `(N, 3)` (a subset of them, exact) and how
+/// far any point lies outside their hull (≈ 0): returns `(vertices (M, 3), excess)`.
+#[pyfunction]
+fn hull_vertices<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, f64)> {
+    let pts = points_of("points", &points)?;
+    let (verts, excess) = detached(py, || core_hull_vertices(&pts))?
+        .ok_or_else(|| InputError::new_err("points: expected at least one point, all finite"))?;
+    let flat: Vec<f64> = verts.iter().flat_map(|v| [v.x, v.y, v.z]).collect();
+    let arr = Array2::from_shape_vec((verts.len(), 3), flat).map_err(internal)?;
+    Ok((arr.into_pyarray(py), excess))
+}
+
+/// Per-link hulls from flat arrays: hull `i` belongs to link `links[i]`, is the hull of the
+/// next `sizes[i]` rows of `vertices` and is grown by `pads[i]`.
+fn link_hulls(
+    links: &PyReadonlyArray1<'_, i64>,
+    sizes: &PyReadonlyArray1<'_, i64>,
+    vertices: &PyReadonlyArray2<'_, f64>,
+    pads: &PyReadonlyArray1<'_, f64>,
+) -> PyResult<Vec<LinkHull>> {
+    let links = slice("hull_links", links)?;
+    let sizes = slice("hull_sizes", sizes)?;
+    let pads = slice("hull_pads", pads)?;
+    let verts = points_of("hull_vertices", vertices)?;
+    let h = links.len();
+    if sizes.len() != h || pads.len() != h {
+        return Err(InputError::new_err(format!(
+            "hull_sizes, hull_pads: expected {h} entries each (one per hull), got {} and {}",
+            sizes.len(),
+            pads.len()
+        )));
+    }
+    if sizes.iter().any(|&n| n < 1) || sizes.iter().sum::<i64>() != verts.len() as i64 {
+        return Err(InputError::new_err(format!(
+            "hull_sizes: expected sizes ≥ 1 adding up to the {} rows of hull_vertices",
+            verts.len()
+        )));
+    }
+    let mut out = Vec::with_capacity(h);
+    let mut start = 0;
+    for i in 0..h {
+        let end = start + sizes[i] as usize;
+        let hull = Hull::new(&verts[start..end]).ok_or_else(|| {
+            InputError::new_err(format!("hull_vertices: hull {i} has non-finite vertices"))
+        })?;
+        if links[i] < 0 {
+            return Err(InputError::new_err(format!(
+                "hull_links: hull {i} has a negative link index"
+            )));
+        }
+        out.push(LinkHull {
+            link: links[i] as usize,
+            hull,
+            pad: pads[i],
+        });
+        start = end;
+    }
+    Ok(out)
 }
 
 fn capsule_arrays<'py>(py: Python<'py>, caps: &[Capsule]) -> PyResult<CapsulesOut<'py>> {
@@ -230,7 +297,8 @@ impl ArmCollisionChecker {
     #[new]
     #[pyo3(signature = (
         chain, capsule_links, capsule_a, capsule_b, capsule_radius, floor_links, self_pairs,
-        ee_link, box_centers, box_half_sizes, box_quats_xyzw, floor_z, self_collision, margin
+        ee_link, box_centers, box_half_sizes, box_quats_xyzw, floor_z, self_collision, margin,
+        hull_links=None, hull_sizes=None, hull_vertices=None, hull_pads=None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -248,7 +316,21 @@ impl ArmCollisionChecker {
         floor_z: Option<f64>,
         self_collision: bool,
         margin: f64,
+        hull_links: Option<PyReadonlyArray1<'_, i64>>,
+        hull_sizes: Option<PyReadonlyArray1<'_, i64>>,
+        hull_vertices: Option<PyReadonlyArray2<'_, f64>>,
+        hull_pads: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Self> {
+        let hulls = match (hull_links, hull_sizes, hull_vertices, hull_pads) {
+            (None, None, None, None) => Vec::new(),
+            (Some(l), Some(s), Some(v), Some(p)) => link_hulls(&l, &s, &v, &p)?,
+            _ => {
+                return Err(InputError::new_err(
+                    "hull_links: pass all four of hull_links, hull_sizes, hull_vertices and \
+                     hull_pads, or none",
+                ))
+            }
+        };
         let links = slice("capsule_links", &capsule_links)?;
         let c = links.len();
         let ca = rows("capsule_a", &capsule_a, Some(c), 3)?;
@@ -316,6 +398,7 @@ impl ArmCollisionChecker {
             ee_link,
             scene,
         )
+        .and_then(|c| c.with_hulls(hulls))
         .map_err(input_error)?;
         Ok(ArmCollisionChecker { checker })
     }
@@ -324,6 +407,12 @@ impl ArmCollisionChecker {
     #[getter]
     fn num_self_pairs(&self) -> usize {
         self.checker.num_self_pairs()
+    }
+
+    /// Whether convex hulls confirm the capsules' contacts.
+    #[getter]
+    fn has_hulls(&self) -> bool {
+        self.checker.has_hulls()
     }
 
     /// Checks configurations `q` `(B, dof)`: returns `(collides (B,) bool, ee (B, 3),
@@ -371,5 +460,6 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<KinematicChain>()?;
     m.add_class::<ArmCollisionChecker>()?;
     m.add_function(wrap_pyfunction!(fit_capsules, m)?)?;
+    m.add_function(wrap_pyfunction!(hull_vertices, m)?)?;
     Ok(())
 }

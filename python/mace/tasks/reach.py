@@ -28,7 +28,8 @@ class ReachTask:
         target: ``(3,)`` end-effector target (world frame, m).
         obstacles: :class:`~mace.scoring.Box` obstacles.
         robot: the arm; default ``Panda(base_position=(−0.6, 0, 0))``, the scenes' placement.
-        floor, self_collision, margin: as for :class:`~mace.scoring.ArmChecker`.
+        floor, self_collision, margin, geometry: as for :class:`~mace.scoring.ArmChecker`
+            (``geometry="hull"``, the default, collides the links' convex hulls).
     """
 
     def __init__(
@@ -39,6 +40,7 @@ class ReachTask:
         floor: bool = True,
         self_collision: bool = True,
         margin: float = 0.0,
+        geometry: str = "hull",
     ) -> None:
         t = np.asarray(target, dtype=np.float64)
         if t.shape != (3,) or not np.all(np.isfinite(t)):
@@ -46,7 +48,12 @@ class ReachTask:
         self.target = t
         self.robot = robot if robot is not None else Panda(base_position=(-0.6, 0.0, 0.0))
         self.checker = ArmChecker(
-            self.robot, obstacles, floor=floor, self_collision=self_collision, margin=margin
+            self.robot,
+            obstacles,
+            floor=floor,
+            self_collision=self_collision,
+            margin=margin,
+            geometry=geometry,
         )
 
     @classmethod
