@@ -2,15 +2,20 @@
 //!
 //! Run with `cargo bench --bench arm`. The Panda's chain and capsules are written out here
 //! (joint origins from pybullet_data's panda.urdf, capsules as `mace.robots` fits them) so
-//! the bench needs no URDF parser; the scene is the paper's wall, base at (−0.6, 0, 0).
+//! the bench needs no URDF parser; the scenes are the paper's wall and open box, base at
+//! (−0.6, 0, 0). The convex hulls (for the `hull` checks) are those of pybullet_data's
+//! collision meshes, read from `$MACE_PYBULLET_DATA` or the directory `python3` reports for
+//! `pybullet_data`; without them the hull benches are skipped.
 
-use _core::arm::{Checker, LinkCapsule, Scene};
+use _core::arm::{Checker, LinkCapsule, LinkHull, Scene};
 use _core::geometry::{Capsule, Obb};
+use _core::hull::{hull_vertices, Hull};
 use _core::kinematics::{Chain, JointKind, LinkSpec, Pose, Source};
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use std::f64::consts::FRAC_PI_2;
 use std::hint::black_box;
+use std::path::PathBuf;
 
 #[allow(clippy::approx_constant)] // the URDF's -3.1416
 const LOWER: [f64; 7] = [
@@ -79,7 +84,98 @@ const CAPSULES: [(usize, [f64; 3], [f64; 3], f64); 12] = [
     (11, [0.00000, -0.01446, 0.00469], [-0.00012, -0.00967, 0.04172], 0.01756),
 ];
 
-fn checker(self_collision: bool) -> Checker {
+/// The paper's wall: a plate and a block.
+fn wall() -> Vec<Obb> {
+    let q = [0.0, 0.0, 0.0, 1.0];
+    vec![
+        Obb::new([-0.1, 0.0, 0.5], [0.1, 0.4, 0.005], q),
+        Obb::new([-0.25, 0.0, 0.8], [0.055, 0.4, 0.3], q),
+    ]
+}
+
+/// The paper's open box (`mace.tasks.scenes.open_box()`): five 2.5 mm plates.
+fn open_box() -> Vec<Obb> {
+    let (l, w, t) = (0.26, 0.2, 0.0025);
+    let yaw: f64 = -std::f64::consts::FRAC_PI_4;
+    let center = Vector3::new(-0.1, -0.1, t + w / 2.0);
+    let (c, s) = (yaw.cos(), yaw.sin());
+    let quat = [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()];
+    let plates = [
+        ([0.0, 0.0, w / 2.0 + t / 2.0], [l, w, t]),
+        ([0.0, 0.0, -(w / 2.0 + t / 2.0)], [l, w, t]),
+        ([l / 2.0, 0.0, 0.0], [t, w, w]),
+        ([0.0, w / 2.0, 0.0], [l, t, w]),
+        ([0.0, -w / 2.0, 0.0], [l, t, w]),
+    ];
+    plates
+        .iter()
+        .map(|(p, size)| {
+            let at = center + Vector3::new(c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]);
+            let half = [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0];
+            Obb::new([at.x, at.y, at.z], half, quat)
+        })
+        .collect()
+}
+
+/// pybullet_data's directory, if it can be found.
+fn pybullet_data() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("MACE_PYBULLET_DATA") {
+        return Some(PathBuf::from(p));
+    }
+    let out = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import pybullet_data; print(pybullet_data.getDataPath())",
+        ])
+        .output()
+        .ok()?;
+    let path = PathBuf::from(String::from_utf8(out.stdout).ok()?.trim());
+    path.join("franka_panda").is_dir().then_some(path)
+}
+
+/// The Panda's hulls as `mace.robots` builds them: the hull of each link's collision mesh
+/// (the right finger's turned by π about z), grown by 1.1 mm.
+fn panda_hulls() -> Option<Vec<LinkHull>> {
+    let dir = pybullet_data()?.join("franka_panda/meshes/collision");
+    let meshes = [
+        (0, "link0"),
+        (1, "link1"),
+        (2, "link2"),
+        (3, "link3"),
+        (4, "link4"),
+        (5, "link5"),
+        (6, "link6"),
+        (7, "link7"),
+        (9, "hand"),
+        (10, "finger"),
+        (11, "finger"),
+    ];
+    let mut hulls = Vec::new();
+    for (link, name) in meshes {
+        let text = std::fs::read_to_string(dir.join(format!("{name}.obj"))).ok()?;
+        let flip = if link == 11 { -1.0 } else { 1.0 };
+        let pts: Vec<Vector3<f64>> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("v "))
+            .map(|l| {
+                let v: Vec<f64> = l
+                    .split_whitespace()
+                    .filter_map(|x| x.parse().ok())
+                    .collect();
+                Vector3::new(flip * v[0], flip * v[1], v[2])
+            })
+            .collect();
+        let (verts, excess) = hull_vertices(&pts)?;
+        hulls.push(LinkHull {
+            link,
+            hull: Hull::new(&verts)?,
+            pad: 0.0011 + excess,
+        });
+    }
+    Some(hulls)
+}
+
+fn checker(boxes: Vec<Obb>, self_collision: bool, hulls: Option<&[LinkHull]>) -> Checker {
     let capsules = CAPSULES
         .iter()
         .map(|&(link, a, b, radius)| LinkCapsule {
@@ -105,17 +201,17 @@ fn checker(self_collision: bool) -> Checker {
     pairs.dedup();
     let mut floor = vec![true; 13];
     floor[0] = false;
-    let q = [0.0, 0.0, 0.0, 1.0];
     let scene = Scene {
-        boxes: vec![
-            Obb::new([-0.1, 0.0, 0.5], [0.1, 0.4, 0.005], q),
-            Obb::new([-0.25, 0.0, 0.8], [0.055, 0.4, 0.3], q),
-        ],
+        boxes,
         floor_z: Some(0.0),
         self_collision,
         margin: 0.0,
     };
-    Checker::new(panda(), capsules, &floor, &pairs, 12, scene).unwrap()
+    let c = Checker::new(panda(), capsules, &floor, &pairs, 12, scene).unwrap();
+    match hulls {
+        Some(h) => c.with_hulls(h.to_vec()).unwrap(),
+        None => c,
+    }
 }
 
 fn configs(n: usize) -> Vec<f64> {
@@ -146,9 +242,22 @@ fn bench(c: &mut Criterion) {
         })
     });
     for self_collision in [true, false] {
-        let chk = checker(self_collision);
+        let chk = checker(wall(), self_collision, None);
         let name = format!("check_100k_wall_self_{self_collision}");
         g.bench_function(&name, |b| {
+            b.iter(|| black_box(chk.check_batch(&q).unwrap()))
+        });
+    }
+    let hulls = panda_hulls();
+    if hulls.is_none() {
+        eprintln!("pybullet_data not found (set MACE_PYBULLET_DATA): skipping the hull benches");
+    }
+    for (name, h) in [("capsules", None), ("hull", hulls.as_deref())] {
+        if name == "hull" && h.is_none() {
+            continue;
+        }
+        let chk = checker(open_box(), true, h);
+        g.bench_function(format!("check_100k_open_box_self_true_{name}"), |b| {
             b.iter(|| black_box(chk.check_batch(&q).unwrap()))
         });
     }

@@ -22,7 +22,7 @@
 //! The end-effector position is reported for every configuration, whatever the verdict.
 
 use crate::error::{InputError, Result};
-use crate::geometry::{segment_segment_dist2, Capsule, Obb};
+use crate::geometry::{segment_segment_closest, Capsule, Obb};
 use crate::hull::Hull;
 use crate::kinematics::{Chain, Pose};
 use nalgebra::Vector3;
@@ -354,7 +354,8 @@ impl Checker {
                 continue;
             }
             let r = u.radius + v.radius;
-            if segment_segment_dist2(&u.a, &u.b, &v.a, &v.b) > r * r {
+            let (d2, s, t) = segment_segment_closest(&u.a, &u.b, &v.a, &v.b);
+            if d2 > r * r {
                 continue;
             }
             let (li, lj) = self.link_pairs[lp];
@@ -367,7 +368,10 @@ impl Checker {
                 rot: a.rot.tr_mul(&b.rot),
                 pos: a.rot.tr_mul(&(b.pos - a.pos)),
             };
-            if hi.within_hull(hj, &rel, pi + pj + HULL_TOL) {
+            // the capsule axes' closest points give GJK its first direction (j → i)
+            let gap = (u.a + (u.b - u.a) * s) - (v.a + (v.b - v.a) * t);
+            let hint = (gap.norm_squared() > 1e-12).then(|| a.rot.tr_mul(&gap));
+            if hi.within_hull(hj, &rel, pi + pj + HULL_TOL, hint) {
                 return (Verdict::SelfCollision, ee);
             }
             cleared[base + lp] = stamp;

@@ -113,6 +113,18 @@ pub fn segment_segment_dist2(
     p2: &Vector3<f64>,
     q2: &Vector3<f64>,
 ) -> f64 {
+    segment_segment_closest(p1, q1, p2, q2).0
+}
+
+/// [`segment_segment_dist2`] and the closest points' parameters `(s, t)` along the two
+/// segments (`p1 + s (q1 − p1)`, `p2 + t (q2 − p2)`).
+#[inline]
+pub fn segment_segment_closest(
+    p1: &Vector3<f64>,
+    q1: &Vector3<f64>,
+    p2: &Vector3<f64>,
+    q2: &Vector3<f64>,
+) -> (f64, f64, f64) {
     const EPS: f64 = 1e-18;
     let d1 = q1 - p1;
     let d2 = q2 - p2;
@@ -122,7 +134,7 @@ pub fn segment_segment_dist2(
     let f = d2.dot(&r);
     let (s, t);
     if a <= EPS && e <= EPS {
-        return r.norm_squared();
+        return (r.norm_squared(), 0.0, 0.0);
     }
     if a <= EPS {
         s = 0.0;
@@ -155,7 +167,7 @@ pub fn segment_segment_dist2(
             t = t0;
         }
     }
-    (p1 + d1 * s - (p2 + d2 * t)).norm_squared()
+    ((p1 + d1 * s - (p2 + d2 * t)).norm_squared(), s, t)
 }
 
 /// Squared distance between the segment `a + t·d`, `t ∈ [0, 1]`, and the axis-aligned box

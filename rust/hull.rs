@@ -144,7 +144,9 @@ impl Hull {
         gjk(
             |d| pose.apply(&self.support(&(rt * d))),
             |d| d.zip_map(half, |x, h| if x >= 0.0 { h } else { -h }),
-            start,
+            // a vertex of the hull inside the box (grown by `within`) ends it
+            |a| a.zip_map(half, |x, h| (x.abs() - h).max(0.0)).norm(),
+            Start::Point(start),
             within,
             beyond,
         )
@@ -152,18 +154,41 @@ impl Hull {
 
     /// Whether this hull and `other` placed at `pose` (other's frame → this one's) come
     /// within `thr` of each other.
-    pub fn within_hull(&self, other: &Hull, pose: &Pose, thr: f64) -> bool {
-        self.hull_bounds(other, pose, thr, thr).lower <= thr
+    pub fn within_hull(
+        &self,
+        other: &Hull,
+        pose: &Pose,
+        thr: f64,
+        hint: Option<Vector3<f64>>,
+    ) -> bool {
+        self.hull_bounds_from(other, pose, thr, thr, hint).lower <= thr
     }
 
     /// Bounds on the distance between this hull and `other` placed at `pose`, refined until
     /// they decide `≤ within` or `> beyond` (or meet).
     pub fn hull_bounds(&self, other: &Hull, pose: &Pose, within: f64, beyond: f64) -> Bounds {
+        self.hull_bounds_from(other, pose, within, beyond, None)
+    }
+
+    /// [`Hull::hull_bounds`] starting along `hint` (from `other` towards this hull), if
+    /// given, else from the difference of the centroids.
+    pub fn hull_bounds_from(
+        &self,
+        other: &Hull,
+        pose: &Pose,
+        within: f64,
+        beyond: f64,
+        hint: Option<Vector3<f64>>,
+    ) -> Bounds {
         let rt: Matrix3<f64> = pose.rot.transpose();
-        let start = self.centroid - pose.apply(&other.centroid);
+        let start = match hint {
+            Some(n) => Start::Direction(n),
+            None => Start::Point(self.centroid - pose.apply(&other.centroid)),
+        };
         gjk(
             |d| self.support(d),
             |d| pose.apply(&other.support(&(rt * d))),
+            |_| f64::INFINITY,
             start,
             within,
             beyond,
@@ -300,6 +325,16 @@ mod scan {
     }
 }
 
+/// Where [`gjk`] starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start {
+    /// A point of `A − B` (the difference of two interior points, say).
+    Point(Vector3<f64>),
+    /// A guess of the direction from `B` to `A` (the axis between two capsules' closest
+    /// points, say, non-zero): the first step takes the support points along it.
+    Direction(Vector3<f64>),
+}
+
 /// Lower and upper bounds on a distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
@@ -308,39 +343,60 @@ pub struct Bounds {
 }
 
 /// Bounds on the distance between convex sets `A` and `B` given by their support maps
-/// (`support_a(d)` maximises `d · x` over `A`), starting from `start`, a point of `A − B`.
-/// Iterates until `upper ≤ within`, `lower > beyond`, the bounds meet (relative gap
-/// 1e-12) or [`MAX_ITERS`]. `lower` is 0 when nothing better was proven.
-pub fn gjk<SA, SB>(
+/// (`support_a(d)` maximises `d · x` over `A`), from `start`.
+///
+/// `near(a)` is an upper bound on the distance from a point `a` of `A` to `B`
+/// (`f64::INFINITY` when there is no cheap one); it is applied to every support point of
+/// `A`, which ends contacts early (a corner of the hull inside a box, say). Iterates until `upper ≤ within`,
+/// `lower > beyond`, the bounds meet (gap ≤ 1e-10 · upper + 1e-13), a step makes no
+/// progress, or [`MAX_ITERS`]. `lower` is 0 when nothing better was proven.
+pub fn gjk<SA, SB, N>(
     support_a: SA,
     support_b: SB,
-    start: Vector3<f64>,
+    near: N,
+    start: Start,
     within: f64,
     beyond: f64,
 ) -> Bounds
 where
     SA: Fn(&Vector3<f64>) -> Vector3<f64>,
     SB: Fn(&Vector3<f64>) -> Vector3<f64>,
+    N: Fn(&Vector3<f64>) -> f64,
 {
     let mut simplex = Simplex::default();
-    let mut v = start;
-    let mut vn = v.norm();
     let mut lower = 0.0f64;
-    let mut upper = vn;
-    if upper <= within {
-        return Bounds { lower, upper };
+    // v: the current point of A − B closest to the origin (or, before the first step of a
+    // direction start, just the direction)
+    let (mut v, mut upper) = match start {
+        Start::Point(p) => (p, p.norm()),
+        Start::Direction(n) => (n, f64::INFINITY),
+    };
+    let mut vn = v.norm();
+    if upper <= within || vn == 0.0 {
+        return Bounds {
+            lower: 0.0,
+            upper: upper.min(vn),
+        };
     }
     for _ in 0..MAX_ITERS {
         // w: the support point of A − B in direction −v; every x in A − B has
         // x · v ≥ w · v, so the distance is at least w · v / |v|
-        let w = support_a(&-v) - support_b(&v);
+        let a = support_a(&-v);
+        let w = a - support_b(&v);
         lower = lower.max(v.dot(&w) / vn);
         if lower > beyond {
             break;
         }
-        if upper - lower <= 1e-12 * upper || simplex.contains(&w) {
+        upper = upper.min(near(&a));
+        if upper <= within {
+            break;
+        }
+        let met = upper.is_finite() && upper - lower <= 1e-10 * upper + 1e-13;
+        if met || simplex.contains(&w) {
             break; // converged
         }
+        // once v comes from the simplex, adding w can only bring it closer
+        let before = (simplex.len > 0).then_some(vn);
         simplex.push(w);
         v = simplex.closest();
         vn = v.norm();
@@ -352,7 +408,7 @@ where
             };
         }
         upper = upper.min(vn);
-        if upper <= within {
+        if upper <= within || before.is_some_and(|b| vn >= b) {
             break;
         }
     }
@@ -794,6 +850,20 @@ mod tests {
             let pose = random_pose(&mut rng, 0.8);
             let bounds = ha.hull_bounds(&hb, &pose, 0.0, f64::INFINITY);
             assert!(bounds.upper - bounds.lower <= 1e-9, "{bounds:?}");
+            // starting along any direction gives the same answer
+            let hint = rng.v(1.0);
+            let hinted = ha.hull_bounds_from(&hb, &pose, 0.0, f64::INFINITY, Some(hint));
+            assert!(
+                (hinted.upper - bounds.upper).abs() <= 1e-9,
+                "{hinted:?} vs {bounds:?}"
+            );
+            assert!(hinted.lower <= bounds.upper + 1e-12);
+            for thr in [0.5 * bounds.upper, bounds.upper + 1e-9] {
+                assert_eq!(
+                    ha.within_hull(&hb, &pose, thr, Some(hint)),
+                    bounds.upper <= thr
+                );
+            }
             let to32 = |v: &Vector3<f64>| Point::new(v.x as f32, v.y as f32, v.z as f32);
             let pa: Vec<_> = a.iter().map(to32).collect();
             let pb: Vec<_> = b.iter().map(|v| to32(&pose.apply(v))).collect();
