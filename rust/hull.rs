@@ -551,7 +551,7 @@ fn closest_tetrahedron(p: &[Vector3<f64>; 4]) -> (Vector3<f64>, u8) {
         let s_opp = (p[opp] - a).dot(&n);
         // the origin is on the far side of this face from the opposite vertex (or the
         // tetrahedron is flat: then every face is a candidate)
-        let flat = s_opp.abs() <= 1e-12 * n.norm() * (p[opp] - a).norm();
+        let flat = s_opp * s_opp <= 1e-24 * n.norm_squared() * (p[opp] - a).norm_squared();
         if !(flat || s_origin * s_opp < 0.0) {
             continue;
         }
