@@ -1,17 +1,28 @@
 """Side-by-side timings of mace's arm collision checker against PyBullet.
 
-Scene: the paper's wall (two boxes) plus the floor, Panda base at (−0.6, 0, 0); uniform
-random configurations within the joint limits. Contenders, on the same configurations:
+Scenes: the paper's wall, window and open box (``mace.tasks.scenes``) plus the floor, Panda
+base at (−0.6, 0, 0). Configurations, per scene:
 
-- mace ``ArmChecker.check`` (FK + floor + boxes, self-collision on and off), whole batch in
-  one call;
+- ``random``: uniform within the joint limits;
+- ``dls``: near the target — damped-least-squares solutions that reach it (1 mm) from
+  random starts (``mace.baselines.damped_least_squares``), repeated to fill the batch;
+- ``prior``: near the target — samples of the shipped IK prior for the scene's target
+  (``mace.priors.load("panda-ik").given(target).sample(4096)``), repeated.
+
+Contenders, on the same configurations:
+
+- mace ``ArmChecker.check`` (FK + floor + boxes + self-collision, whole batch in one call)
+  with ``geometry="hull"`` (the default: capsule broad phase, exact convex hulls) and
+  ``geometry="capsules"`` (the capsules alone);
 - PyBullet (DIRECT mode, the real convex-hull meshes): ``resetJointState`` × 9 and
   ``getClosestPoints(distance=0)`` against each box and the floor per configuration —
   obstacles only, no self-collision pairs (which would cost ~40 more queries each);
 - mace forward kinematics alone (end-effector positions), for scale.
 
-Run: ``python benches/arm.py`` (``--quick`` for a smaller batch). Reports configurations
-per second, µs per configuration, the ratio to PyBullet, and how often the two agree.
+Run: ``python benches/arm.py`` (``--quick`` for 100k configurations instead of 1M,
+``--scenes open_box`` for one scene). Reports configurations per second, µs per
+configuration, the ratio to PyBullet, and how often mace (obstacles + floor, each geometry)
+and PyBullet agree.
 """
 
 from __future__ import annotations
@@ -20,12 +31,16 @@ import argparse
 import os
 import time
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
 import mace
+from mace.baselines import damped_least_squares
 from mace.scoring import ArmChecker
 from mace.tasks import scenes
+
+GEOMETRIES = ("hull", "capsules")
 
 
 def best_of(fn: Callable[[], object], repeat: int) -> float:
@@ -90,44 +105,91 @@ def pybullet_check(
         p.disconnect(cid)
 
 
+def near_target_sets(scene: scenes.Scene, n: int, seed: int) -> dict[str, np.ndarray]:
+    """The ``dls`` and ``prior`` configuration sets of the scene, ``n`` rows each."""
+    import torch
+
+    robot = scene.robot
+    q, dist = damped_least_squares(robot, scene.target, robot.random_configurations(4000, seed))
+    dls = q[dist <= 1e-3]
+    torch.manual_seed(seed)
+    prior = mace.priors.load("panda-ik").given(scene.target)
+    with torch.no_grad():
+        samples = prior.sample(4096)
+    samples = samples[0] if isinstance(samples, tuple) else samples
+    prior_q = np.asarray(samples.detach().cpu().numpy(), dtype=np.float64)
+
+    def fill(rows: np.ndarray) -> np.ndarray:
+        return np.resize(rows, (n, robot.dof)) if len(rows) else rows
+
+    return {"dls": fill(dls), "prior": fill(prior_q)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="100k configurations instead of 1M")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--pybullet", type=int, default=2000, help="configurations PyBullet checks")
+    ap.add_argument("--scenes", nargs="+", default=["wall", "window", "open_box"])
+    ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     n = 100_000 if args.quick else 1_000_000
-    scene = scenes.wall()
-    robot = scene.robot
-    q = robot.random_configurations(n, seed=0)
     print(
-        f"mace {mace.__version__}: {mace._core.num_threads()} threads, {os.cpu_count()} CPUs; "
-        f"{n} configurations, wall scene ({len(scene.obstacles)} boxes) + floor"
+        f"mace {mace.__version__}: {mace._core.num_threads()} threads, {os.cpu_count()} CPUs, "
+        f"SIMD {mace._core.simd_level()}; {n} configurations per set; self-collision on"
     )
-    rows: list[tuple[str, float]] = []
-    chk_self = ArmChecker(robot, scene.obstacles, floor=True, self_collision=True)
-    chk_noself = ArmChecker(robot, scene.obstacles, floor=True, self_collision=False)
-    t = best_of(lambda: chk_self.check(q), args.repeat)
-    rows.append(("mace ArmChecker.check (self-collision on)", t / n))
-    t = best_of(lambda: chk_noself.check(q), args.repeat)
-    rows.append(("mace ArmChecker.check (self-collision off)", t / n))
-    t = best_of(lambda: robot.ee(q), args.repeat)
-    rows.append(("mace Panda.ee (FK only)", t / n))
-    m = min(args.pybullet, n)
-    t_pb, pb = pybullet_check(robot, scene.obstacles, q[:m])
-    rows.append((f"PyBullet getClosestPoints (obstacles + floor, {m} configs)", t_pb / m))
-    pb_per = t_pb / m
-    print(f"\n{'contender':62s} {'configs/s':>12s} {'µs/config':>10s} {'PyBullet/x':>11s}")
-    for name, per in rows:
-        print(f"{name:62s} {1 / per:12.3g} {per * 1e6:10.3f} {pb_per / per:10.1f}x")
-    ours, _ = chk_noself.check(q[:m])
-    misses = int(np.sum(pb & ~ours))
-    fp = np.sum(ours & ~pb) / max(np.sum(~pb), 1)
-    print(
-        f"\nagreement on {m} configurations (obstacles + floor): PyBullet contact "
-        f"{pb.mean():.1%}, mace {ours.mean():.1%}; PyBullet contact but mace free: {misses}; "
-        f"mace contact but PyBullet free: {fp:.1%} of PyBullet-free"
+    header = (
+        f"{'scene':9s} {'set':7s} {'contender':34s} {'configs/s':>10s} {'µs/config':>10s} "
+        f"{'PyBullet/x':>11s}"
     )
+    agreement: list[str] = []
+    fk_done = False
+    for name in args.scenes:
+        scene = getattr(scenes, name)()
+        robot = scene.robot
+        sets = {"random": robot.random_configurations(n, seed=args.seed)}
+        sets.update(near_target_sets(scene, n, args.seed))
+        checkers = {
+            g: ArmChecker(robot, scene.obstacles, floor=True, self_collision=True, geometry=g)
+            for g in GEOMETRIES
+        }
+        obstacle_only = {
+            g: ArmChecker(robot, scene.obstacles, floor=True, self_collision=False, geometry=g)
+            for g in GEOMETRIES
+        }
+        print(f"\n{header}")
+        for set_name, q in sets.items():
+            if len(q) == 0:
+                print(f"{name:9s} {set_name:7s} (no configurations)")
+                continue
+            rows: list[tuple[str, float]] = []
+            for g in GEOMETRIES:
+                t = best_of(partial(checkers[g].check, q), args.repeat)
+                rows.append((f"mace ArmChecker.check ({g})", t / n))
+            if not fk_done:
+                t = best_of(partial(robot.ee, q), args.repeat)
+                rows.append(("mace Panda.ee (FK only)", t / n))
+                fk_done = True
+            m = min(args.pybullet, n)
+            t_pb, pb = pybullet_check(robot, list(scene.obstacles), q[:m])
+            pb_per = t_pb / m
+            rows.append((f"PyBullet getClosestPoints ({m} configs)", pb_per))
+            for contender, per in rows:
+                print(
+                    f"{name:9s} {set_name:7s} {contender:34s} {1 / per:10.3g} "
+                    f"{per * 1e6:10.3f} {pb_per / per:10.1f}x"
+                )
+            for g in GEOMETRIES:
+                ours, _ = obstacle_only[g].check(q[:m])
+                misses = int(np.sum(pb & ~ours))
+                fp = np.sum(ours & ~pb) / max(np.sum(~pb), 1)
+                agreement.append(
+                    f"{name:9s} {set_name:7s} {g:9s} PyBullet contact {pb.mean():6.1%}, "
+                    f"mace {ours.mean():6.1%}; PyBullet contact but mace free: {misses}; "
+                    f"mace contact but PyBullet free: {fp:.2%} of PyBullet-free"
+                )
+    print("\nagreement on the PyBullet-checked configurations (obstacles + floor):")
+    print("\n".join(agreement))
 
 
 if __name__ == "__main__":
