@@ -1,12 +1,15 @@
-"""Are the IK scenes' targets reachable collision-free — per PyBullet's real meshes, and per
-mace's capsules? Solves ee(q) = target with damped least squares from 4000 random starts,
-keeps the end points within 1 mm, and checks each against the obstacles with PyBullet
-(``getClosestPoints``, the URDF's convex-hull meshes) and with mace's ArmChecker (capsules,
-plus self-collision and the floor).
+"""Are the IK scenes' targets reachable collision-free — per PyBullet's real meshes, per
+mace's capsules and per mace's convex hulls? Solves ee(q) = target with damped least
+squares from 4000 random starts, keeps the end points within 1 mm, and checks each with
+PyBullet (``getClosestPoints``, the URDF's convex-hull meshes) and with mace's ArmChecker
+(``geometry="capsules"`` and ``geometry="hull"``): against the obstacles alone, and against
+everything (obstacles, the floor, self-collision).
 
-Run from the repository root: ``python scripts/reach_feasibility.py``. Measured
-2026-12-14: wall 3607 reach, 0 free per PyBullet, 0 per mace; open box 3475 reach, 21 free per
-PyBullet, 0 per mace; window 3629 reach, 307 free per PyBullet, 112 per mace.
+Run from the repository root: ``python scripts/reach_feasibility.py``. Measured (free
+end points, obstacles only / everything): wall 3607 reach, free per PyBullet 0 / 0, per
+mace capsules 0 / 0, per mace hulls 0 / 0; open box 3475 reach, PyBullet 21 / 17, capsules
+0 / 0, hulls 21 / 17; window 3629 reach, PyBullet 307 / 287, capsules 155 / 112, hulls
+305 / 285. No end point PyBullet finds in contact is free per either mace model.
 """
 
 import sys
@@ -21,6 +24,8 @@ from mace.tasks import scenes
 sys.path.insert(0, "tests")
 from test_arm_parity import _set  # noqa: E402
 
+GEOMETRIES = ("capsules", "hull")
+
 cid = p.connect(p.DIRECT)
 for name in ("wall", "open_box", "window"):
     scene = getattr(scenes, name)()
@@ -29,7 +34,13 @@ for name in ("wall", "open_box", "window"):
     q, dist = damped_least_squares(robot, scene.target, q0, tol=1e-3)
     ok = dist <= 1e-3
     qs = q[ok]
-    ours, _ = ArmChecker(robot, scene.obstacles, floor=True, self_collision=True).check(qs)
+    ours = {
+        (g, full): ArmChecker(
+            robot, scene.obstacles, floor=full, self_collision=full, geometry=g
+        ).check(qs)[0]
+        for g in GEOMETRIES
+        for full in (False, True)
+    }
     body = p.loadURDF(
         str(robot.urdf_path),
         basePosition=robot.base_position,
@@ -44,14 +55,29 @@ for name in ("wall", "open_box", "window"):
                 0, sh, basePosition=b.center, baseOrientation=b.quat_xyzw, physicsClientId=cid
             )
         )
-    theirs = np.zeros(len(qs), bool)
+    fshape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.5], physicsClientId=cid)
+    floor = p.createMultiBody(0, fshape, basePosition=[0, 0, -0.5], physicsClientId=cid)
+    index = {n: i - 1 for i, n in enumerate(robot.link_names)}  # PyBullet link indices
+    pairs = [(index[a], index[b]) for a, b in robot.self_collision_pairs]
+    obstacles = np.zeros(len(qs), bool)
+    everything = np.zeros(len(qs), bool)
     for k in range(len(qs)):
         _set(cid, body, qs[k], robot.finger_opening)
-        theirs[k] = any(p.getClosestPoints(body, o, 0.0, physicsClientId=cid) for o in bodies)
-    for o in [*bodies, body]:
+        obstacles[k] = any(p.getClosestPoints(body, o, 0.0, physicsClientId=cid) for o in bodies)
+        everything[k] = (
+            obstacles[k]
+            or any(pt[3] != -1 for pt in p.getClosestPoints(body, floor, 0.0, physicsClientId=cid))
+            or any(p.getClosestPoints(body, body, 0.0, a, b, physicsClientId=cid) for a, b in pairs)
+        )
+    for o in [*bodies, floor, body]:
         p.removeBody(o, physicsClientId=cid)
+    theirs = {False: obstacles, True: everything}
+    counts = ", ".join(
+        f"{g} {(~ours[g, False]).sum()} / {(~ours[g, True]).sum()}" for g in GEOMETRIES
+    )
+    misses = sum(int(np.sum(theirs[full] & ~ours[g, full])) for g in GEOMETRIES for full in theirs)
     print(
-        f"{name}: {ok.sum()}/4000 starts reach 1 mm; obstacle-free per PyBullet meshes "
-        f"{(~theirs).sum()}, per mace (incl. self/floor) {(~ours).sum()}; "
-        f"PyBullet-free but mace-collides {(~theirs & ours).sum()}"
+        f"{name}: {ok.sum()}/4000 starts reach 1 mm; free (obstacles only / everything) per "
+        f"PyBullet {(~obstacles).sum()} / {(~everything).sum()}, per mace {counts}; "
+        f"PyBullet contact but mace free: {misses}"
     )
