@@ -83,6 +83,11 @@ pub struct Checker {
     link_pairs: Vec<(usize, usize)>,
     /// Per link: its hull and pad, if the hull test confirms its capsules' contacts.
     hulls: Vec<Option<(Hull, f64)>>,
+    /// Capsule indices, and self pairs (indices into `self_pairs`), in the order they are
+    /// tested: cheapest hull test first (fewest hull vertices), so that a contact is
+    /// confirmed by the cheapest test that can.
+    cap_order: Vec<usize>,
+    pair_order: Vec<usize>,
     ee_link: usize,
     boxes: Vec<(Obb, f64)>,
     floor_z: Option<f64>,
@@ -189,7 +194,7 @@ impl Checker {
                 (b, r)
             })
             .collect();
-        Ok(Checker {
+        let mut checker = Checker {
             chain,
             capsules,
             mids,
@@ -198,11 +203,32 @@ impl Checker {
             pair_link,
             link_pairs,
             hulls: vec![None; l],
+            cap_order: Vec::new(),
+            pair_order: Vec::new(),
             ee_link,
             boxes,
             floor_z: scene.floor_z,
             margin: scene.margin,
-        })
+        };
+        checker.order_tests();
+        Ok(checker)
+    }
+
+    /// Sets the test order (see `cap_order`): by hull size, then index; without hulls, the
+    /// capsules' own order.
+    fn order_tests(&mut self) {
+        let size = |link: usize| self.hulls[link].as_ref().map_or(0, |(h, _)| h.len());
+        let mut caps: Vec<usize> = (0..self.capsules.len()).collect();
+        caps.sort_by_key(|&i| (size(self.capsules[i].link), i));
+        let mut pairs: Vec<usize> = (0..self.self_pairs.len()).collect();
+        pairs.sort_by_key(|&p| {
+            let (i, j) = self.self_pairs[p];
+            (size(self.capsules[i].link) + size(self.capsules[j].link), p)
+        });
+        self.floor_caps
+            .sort_by_key(|&i| (size(self.capsules[i].link), i));
+        self.cap_order = caps;
+        self.pair_order = pairs;
     }
 
     /// The same checker with the links' convex hulls behind the capsules (at most one hull
@@ -229,6 +255,7 @@ impl Checker {
             per_link[h.link] = Some((h.hull, h.pad));
         }
         self.hulls = per_link;
+        self.order_tests();
         Ok(self)
     }
 
@@ -311,7 +338,8 @@ impl Checker {
             }
         }
         for (k, (b, br)) in self.boxes.iter().enumerate() {
-            for (i, w) in world.iter().enumerate() {
+            for &i in &self.cap_order {
+                let w = &world[i];
                 let link = self.capsules[i].link;
                 let key = l * (1 + k) + link;
                 if cleared[key] == stamp {
@@ -344,7 +372,8 @@ impl Checker {
             }
         }
         let base = l * (1 + self.boxes.len());
-        for (&(i, j), &lp) in self.self_pairs.iter().zip(&self.pair_link) {
+        for &p in &self.pair_order {
+            let ((i, j), lp) = (self.self_pairs[p], self.pair_link[p]);
             if cleared[base + lp] == stamp {
                 continue;
             }
