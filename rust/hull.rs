@@ -782,7 +782,9 @@ mod tests {
     fn hull_box_distance_matches_parry_and_brute_force() {
         let mut rng = Rng(11);
         let mut intersecting = 0;
-        for trial in 0..600 {
+        // the reference is slow unoptimised: fewer trials in debug builds
+        let trials = if cfg!(debug_assertions) { 150 } else { 600 };
+        for trial in 0..trials {
             let pts = blob(&mut rng, 8 + trial % 40, 0.3);
             let (verts, excess) = hull_vertices(&pts).unwrap();
             assert!(excess < 1e-6, "excess {excess}");
@@ -837,13 +839,17 @@ mod tests {
                 assert!(!hull.within_box(&pose, &half, d - 1e-6));
             }
         }
-        assert!(intersecting > 20 && intersecting < 580, "{intersecting}");
+        assert!(
+            intersecting > trials / 30 && intersecting < trials - trials / 30,
+            "{intersecting}"
+        );
     }
 
     #[test]
     fn hull_hull_distance_matches_parry_and_sampling() {
         let mut rng = Rng(5);
-        for trial in 0..400 {
+        let trials = if cfg!(debug_assertions) { 100 } else { 400 };
+        for trial in 0..trials {
             let a = blob(&mut rng, 6 + trial % 30, 0.3);
             let b = blob(&mut rng, 6 + (trial * 7) % 30, 0.2);
             let (ha, hb) = (Hull::new(&a).unwrap(), Hull::new(&b).unwrap());
