@@ -445,11 +445,15 @@ def ik_training_data(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``n`` pairs ``(q, ee(q))`` with ``q`` uniform within the joint limits and, when
     ``collision_free``, free of self-collision and of the floor by mace's (conservative)
-    capsule check — no obstacles: the prior's data. Returns float32 arrays ``(n, dof)`` and
-    ``(n, 3)``."""
+    capsule check (``geometry="capsules"``, which the shipped prior was trained with; the
+    default hull check would also keep the configurations whose capsules overlap but
+    whose meshes do not) — no obstacles: the prior's data. Returns float32 arrays
+    ``(n, dof)`` and ``(n, 3)``."""
     from mace.collision import ArmChecker
 
-    checker = ArmChecker(robot, floor=collision_free, self_collision=collision_free)
+    checker = ArmChecker(
+        robot, floor=collision_free, self_collision=collision_free, geometry="capsules"
+    )
     rng_seed = seed
     qs, ees, have = [], [], 0
     while have < n:
