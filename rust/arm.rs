@@ -17,7 +17,9 @@
 //! the floor; box: the hull within `pad + margin` of the box; self pair: the two hulls within
 //! `pad_i + pad_j` (the exact float64 GJK tests of [`crate::hull`]). Each link (per box, and
 //! the floor) and each link pair gets at most one hull test per configuration, however many
-//! capsules it has. Without hulls the capsules are the collision model.
+//! capsules it has, and within each stage the links with the fewest hull vertices come
+//! first (a contact is confirmed by the cheapest test that can). Without hulls the capsules
+//! are the collision model.
 //!
 //! The end-effector position is reported for every configuration, whatever the verdict.
 
@@ -283,8 +285,8 @@ impl Checker {
         self.self_pairs.len()
     }
 
-    /// Checks one configuration (finite, of length `dof`) with scratch space from
-    /// [`Checker::scratch`].
+    /// Checks one configuration (finite, of length `dof`) with scratch space from this
+    /// checker's [`Checker::scratch`].
     #[inline]
     pub fn check_one(&self, q: &[f64], s: &mut Scratch) -> (Verdict, Vector3<f64>) {
         let Scratch {

@@ -2,9 +2,9 @@
 //! oriented boxes and planes: the narrow phase behind the arm checker's capsules.
 //!
 //! A [`Hull`] is the convex hull of its vertices, represented by the vertices alone: its
-//! support point in a direction is found by a linear scan (structure of arrays, lanes the
-//! compiler vectorises), so it is exact whatever the vertices are — no face structure has to
-//! be right. [`gjk`] bounds the distance between two convex sets given by support maps
+//! support point in a direction is found by a linear scan (structure of arrays; AVX2+FMA
+//! where the CPU has it, else SSE2), so it is exact whatever the vertices are — no face
+//! structure has to be right. [`gjk`] bounds the distance between two convex sets given by support maps
 //! (Gilbert–Johnson–Keerthi, in van den Bergen's formulation) from both sides and stops as
 //! soon as the bounds decide the question asked:
 //!
@@ -16,8 +16,8 @@
 //!   it, so it holds for any direction `v` — a badly conditioned simplex can cost
 //!   iterations, never a missed contact.
 //!
-//! When neither bound decides (the iteration cap, or the two meet within rounding), the
-//! answer is "within": the tests are conservative.
+//! When neither bound decides (the iteration cap, a step without progress, or the two
+//! meeting within rounding), the answer is "within": the tests are conservative.
 
 use crate::kinematics::Pose;
 use crate::knn::{simd_level, Simd};
@@ -74,7 +74,7 @@ impl Hull {
         self.len == 0
     }
 
-    /// Vertex `i`.
+    /// Vertex `i` (`i < len()`: the points given, in order).
     pub fn vertex(&self, i: usize) -> Vector3<f64> {
         Vector3::new(self.xs[i], self.ys[i], self.zs[i])
     }
@@ -153,7 +153,8 @@ impl Hull {
     }
 
     /// Whether this hull and `other` placed at `pose` (other's frame → this one's) come
-    /// within `thr` of each other.
+    /// within `thr` of each other; `hint`, a guess of the direction from `other` towards
+    /// this hull, only changes how fast the answer comes.
     pub fn within_hull(
         &self,
         other: &Hull,
@@ -196,8 +197,8 @@ impl Hull {
     }
 }
 
-/// The support scans: index and value of the largest `d · (x, y, z)_i`, the first index of
-/// the largest value... in each lane; ties between lanes go to the lower lane.
+/// The support scans: index and value of a largest `d · (x, y, z)_i` (any one of tied
+/// indices).
 mod scan {
     use super::LANES;
 
@@ -578,7 +579,7 @@ fn closest_tetrahedron(p: &[Vector3<f64>; 4]) -> (Vector3<f64>, u8) {
 /// clearance so the hull stays conservative). The hull is parry3d's quickhull (float32);
 /// the excess is measured with [`gjk`] in float64. Flat or tiny sets keep all points.
 pub fn hull_vertices(points: &[Vector3<f64>]) -> Option<(Vec<Vector3<f64>>, f64)> {
-    let all = Hull::new(points)?;
+    Hull::new(points)?; // non-empty and finite
     let pts32: Vec<parry3d::math::Point<f32>> = points
         .iter()
         .map(|p| parry3d::math::Point::new(p.x as f32, p.y as f32, p.z as f32))
@@ -609,7 +610,6 @@ pub fn hull_vertices(points: &[Vector3<f64>]) -> Option<(Vec<Vector3<f64>>, f64)
         let b = single.hull_bounds(&hull, &id, 0.0, f64::INFINITY);
         excess = excess.max(b.upper);
     }
-    debug_assert!(all.len() >= hull.len());
     Some((verts, excess))
 }
 
