@@ -137,10 +137,10 @@ class ArmChecker:
             link's collision mesh grown by :data:`~mace.robots.HULL_MARGIN` (PyBullet's
             shape and margin, with 0.1 mm to spare), every capsule contact confirmed on the
             hulls by an exact GJK test. ``"capsules"``: the fitted capsules alone
-            (:attr:`~mace.robots.UrdfRobot.capsules`) — about 2× faster on random
-            configurations, but they report contact where the hulls are centimetres apart
-            (the hand's capsule has a 5 cm radius). Both never report free where PyBullet's
-            ``getClosestPoints`` finds contact.
+            (:attr:`~mace.robots.UrdfRobot.capsules`) — 1.4–2.3× faster (random to
+            near-target configurations), but they report contact where the hulls are
+            centimetres apart (the hand's capsule has a 5 cm radius). Neither reports free
+            where PyBullet's ``getClosestPoints`` finds contact.
 
     Configurations outside the joint limits are reported as colliding (``collides`` is
     ``True``; :meth:`check_detailed` tells them apart with the ``OUT_OF_LIMITS`` verdict).
