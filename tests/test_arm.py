@@ -11,6 +11,7 @@ import torch
 
 import mace
 from mace import _core
+from mace.baselines import numerical_ik
 from mace.robots import Panda, load_mesh_vertices
 from mace.scoring import ArmChecker, Box
 from mace.tasks import ReachTask, scenes
@@ -255,6 +256,10 @@ def test_bad_checker_and_robot_arguments(panda: Panda) -> None:
             ArmChecker(panda, geometry=geometry)  # type: ignore[arg-type]
     assert isinstance(mace.InputError("x"), ValueError)
     assert "geometry='capsules'" in repr(ArmChecker(panda, geometry="capsules"))
+    assert ReachTask((0, 0, 0.5), [], panda).checker.geometry == "hull"
+    assert ReachTask((0, 0, 0.5), [], panda, geometry="capsules").checker.geometry == "capsules"
+    with pytest.raises(mace.InputError, match="geometry"):
+        numerical_ik((0.3, 0, 0.5), [], panda, geometry="spheres", restarts=1)
     with pytest.raises(mace.InputError, match="base_position"):
         Panda(base_position=(0, 0))
     with pytest.raises(mace.InputError, match="base_position"):
