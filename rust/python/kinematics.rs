@@ -242,7 +242,13 @@ fn link_hulls(
             pads.len()
         )));
     }
-    if sizes.iter().any(|&n| n < 1) || sizes.iter().sum::<i64>() != verts.len() as i64 {
+    let total = sizes.iter().try_fold(0usize, |acc, &n| {
+        usize::try_from(n)
+            .ok()
+            .filter(|&n| n >= 1)
+            .and_then(|n| acc.checked_add(n))
+    });
+    if total != Some(verts.len()) {
         return Err(InputError::new_err(format!(
             "hull_sizes: expected sizes ≥ 1 adding up to the {} rows of hull_vertices",
             verts.len()
