@@ -58,51 +58,15 @@ def pybullet_check(
     robot: mace.robots.Panda, obstacles: list, q: np.ndarray
 ) -> tuple[float, np.ndarray]:
     """Per-configuration PyBullet checks; returns (seconds, collides)."""
-    import pybullet as p
+    from mace._bullet import BulletWorld
 
-    cid = p.connect(p.DIRECT)
-    try:
-        body = p.loadURDF(
-            str(robot.urdf_path),
-            basePosition=robot.base_position,
-            useFixedBase=True,
-            physicsClientId=cid,
-        )
-        bodies = []
-        for b in obstacles:
-            shape = p.createCollisionShape(
-                p.GEOM_BOX, halfExtents=list(b.half_size), physicsClientId=cid
-            )
-            bodies.append(
-                p.createMultiBody(
-                    0,
-                    shape,
-                    basePosition=b.center,
-                    baseOrientation=b.quat_xyzw,
-                    physicsClientId=cid,
-                )
-            )
-        fshape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.5], physicsClientId=cid)
-        floor = p.createMultiBody(0, fshape, basePosition=[0, 0, -0.5], physicsClientId=cid)
+    with BulletWorld(robot, obstacles, floor=True) as world:
         out = np.zeros(len(q), dtype=bool)
         t0 = time.perf_counter()
         for k in range(len(q)):
-            for j in range(7):
-                p.resetJointState(body, j, float(q[k, j]), physicsClientId=cid)
-            for j in (9, 10):
-                p.resetJointState(body, j, robot.finger_opening, physicsClientId=cid)
-            hit = False
-            for o in bodies:
-                if p.getClosestPoints(body, o, 0.0, physicsClientId=cid):
-                    hit = True
-                    break
-            if not hit:
-                pts = p.getClosestPoints(body, floor, 0.0, physicsClientId=cid)
-                hit = any(pt[3] != -1 for pt in pts)
-            out[k] = hit
+            world.set(q[k])
+            out[k] = world.hits_boxes() or world.hits_floor()
         return time.perf_counter() - t0, out
-    finally:
-        p.disconnect(cid)
 
 
 def near_target_sets(scene: scenes.Scene, n: int, seed: int) -> dict[str, np.ndarray]:

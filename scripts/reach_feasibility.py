@@ -12,17 +12,13 @@ mace capsules 0 / 0, per mace hulls 0 / 0; open box 3475 reach, PyBullet 21 / 17
 305 / 285. No end point PyBullet finds in contact is free per either mace model.
 """
 
-import sys
-
 import numpy as np
 import pybullet as p
 
+from mace._bullet import BulletWorld
 from mace.baselines import damped_least_squares
 from mace.scoring import ArmChecker
 from mace.tasks import scenes
-
-sys.path.insert(0, "tests")
-from test_arm_parity import _set  # noqa: E402
 
 GEOMETRIES = ("capsules", "hull")
 
@@ -41,36 +37,15 @@ for name in ("wall", "open_box", "window"):
         for g in GEOMETRIES
         for full in (False, True)
     }
-    body = p.loadURDF(
-        str(robot.urdf_path),
-        basePosition=robot.base_position,
-        useFixedBase=True,
-        physicsClientId=cid,
-    )
-    bodies = []
-    for b in scene.obstacles:
-        sh = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(b.half_size), physicsClientId=cid)
-        bodies.append(
-            p.createMultiBody(
-                0, sh, basePosition=b.center, baseOrientation=b.quat_xyzw, physicsClientId=cid
-            )
-        )
-    fshape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.5], physicsClientId=cid)
-    floor = p.createMultiBody(0, fshape, basePosition=[0, 0, -0.5], physicsClientId=cid)
-    index = {n: i - 1 for i, n in enumerate(robot.link_names)}  # PyBullet link indices
-    pairs = [(index[a], index[b]) for a, b in robot.self_collision_pairs]
     obstacles = np.zeros(len(qs), bool)
     everything = np.zeros(len(qs), bool)
-    for k in range(len(qs)):
-        _set(cid, body, qs[k], robot.finger_opening)
-        obstacles[k] = any(p.getClosestPoints(body, o, 0.0, physicsClientId=cid) for o in bodies)
-        everything[k] = (
-            obstacles[k]
-            or any(pt[3] != -1 for pt in p.getClosestPoints(body, floor, 0.0, physicsClientId=cid))
-            or any(p.getClosestPoints(body, body, 0.0, a, b, physicsClientId=cid) for a, b in pairs)
-        )
-    for o in [*bodies, floor, body]:
-        p.removeBody(o, physicsClientId=cid)
+    with BulletWorld(robot, scene.obstacles, floor=True, cid=cid) as world:
+        for k in range(len(qs)):
+            world.set(qs[k])
+            obstacles[k] = world.hits_boxes()
+            everything[k] = (
+                obstacles[k] or world.hits_floor() or world.hits_itself(robot.self_collision_pairs)
+            )
     theirs = {False: obstacles, True: everything}
     counts = ", ".join(
         f"{g} {(~ours[g, False]).sum()} / {(~ours[g, True]).sum()}" for g in GEOMETRIES

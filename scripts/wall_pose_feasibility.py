@@ -17,6 +17,7 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
+from mace._bullet import BulletWorld
 from mace.scoring import ArmChecker
 from mace.tasks import scenes
 
@@ -25,13 +26,8 @@ def main() -> None:
     sc = scenes.wall()
     robot = sc.robot
     checker = ArmChecker(robot, sc.obstacles, floor=True, self_collision=True)
-    cid = p.connect(p.DIRECT)
-    body = p.loadURDF(
-        str(robot.urdf_path),
-        basePosition=list(robot.base_position),
-        useFixedBase=True,
-        physicsClientId=cid,
-    )
+    world = BulletWorld(robot)
+    cid, body = world.cid, world.body
     ee_link = robot.link_index("panda_grasptarget") - 1  # PyBullet link i is our link i + 1
     lo, hi = robot.lower, robot.upper
     rng = np.random.default_rng(0)
@@ -45,10 +41,7 @@ def main() -> None:
                 orn = (rot * Rotation.from_euler("z", spin, degrees=True)).as_quat()
                 for _ in range(2):
                     q0 = rng.uniform(lo, hi)
-                    for j in range(7):
-                        p.resetJointState(body, j, q0[j], physicsClientId=cid)
-                    for j in (9, 10):
-                        p.resetJointState(body, j, robot.finger_opening, physicsClientId=cid)
+                    world.set(q0)
                     q = p.calculateInverseKinematics(
                         body,
                         ee_link,
@@ -63,7 +56,7 @@ def main() -> None:
                         physicsClientId=cid,
                     )
                     sols.append(np.array(q[:7]))
-    p.disconnect(cid)
+    world.close()
     qs = np.array(sols)
     collides, ee = checker.check(qs)
     d = np.linalg.norm(ee - sc.target, axis=1)

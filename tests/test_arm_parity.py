@@ -24,7 +24,7 @@ from mace.scoring import ArmChecker, Box
 
 p = pytest.importorskip("pybullet")
 
-FINGERS = (9, 10)  # PyBullet joint indices of the two finger joints
+from mace._bullet import BulletWorld  # noqa: E402
 
 #: Largest false-positive rate (mace contact, PyBullet free; of the PyBullet-free
 #: configurations) each collision model may show.
@@ -54,19 +54,9 @@ def _check_both(robot: Panda, q: np.ndarray, **kwargs: object) -> dict[str, np.n
 
 
 @pytest.fixture(scope="module")
-def bullet() -> Iterator[tuple[int, int, Panda]]:
-    robot = Panda()
-    cid = p.connect(p.DIRECT)
-    body = p.loadURDF(str(robot.urdf_path), useFixedBase=True, physicsClientId=cid)
-    yield cid, body, robot
-    p.disconnect(cid)
-
-
-def _set(cid: int, body: int, q: np.ndarray, fingers: float) -> None:
-    for j, v in enumerate(q):
-        p.resetJointState(body, j, float(v), physicsClientId=cid)
-    for j in FINGERS:
-        p.resetJointState(body, j, fingers, physicsClientId=cid)
+def bullet() -> Iterator[BulletWorld]:
+    with BulletWorld(Panda()) as world:
+        yield world
 
 
 def _rotation_angle(a: np.ndarray, b: np.ndarray) -> float:
@@ -76,14 +66,14 @@ def _rotation_angle(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.arctan2(np.linalg.norm(v), (np.trace(r) - 1) / 2))
 
 
-def _fk_parity(bullet: tuple[int, int, Panda], n: int) -> None:
-    cid, body, robot = bullet
+def _fk_parity(bullet: BulletWorld, n: int) -> None:
+    cid, body, robot = bullet.cid, bullet.body, bullet.robot
     q = robot.random_configurations(n, seed=11)
     poses = robot.fk(q)
     assert poses.shape == (n, robot.num_links, 4, 4)
     pos_err = ang_err = 0.0
     for k in range(n):
-        _set(cid, body, q[k], robot.finger_opening)
+        bullet.set(q[k])
         for link in range(robot.num_links - 1):  # PyBullet link i is our link i + 1
             st = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=cid)
             rot = np.array(p.getMatrixFromQuaternion(st[5])).reshape(3, 3)
@@ -95,17 +85,17 @@ def _fk_parity(bullet: tuple[int, int, Panda], n: int) -> None:
     assert ang_err <= 1e-5
 
 
-def test_fk_matches_pybullet(bullet: tuple[int, int, Panda]) -> None:
+def test_fk_matches_pybullet(bullet: BulletWorld) -> None:
     _fk_parity(bullet, 1000)
 
 
 @pytest.mark.slow
-def test_fk_matches_pybullet_large(bullet: tuple[int, int, Panda]) -> None:
+def test_fk_matches_pybullet_large(bullet: BulletWorld) -> None:
     _fk_parity(bullet, 5000)
 
 
-def test_fk_with_base_offset_and_ee(bullet: tuple[int, int, Panda]) -> None:
-    _, _, robot = bullet
+def test_fk_with_base_offset_and_ee(bullet: BulletWorld) -> None:
+    robot = bullet.robot
     moved = Panda(base_position=(-0.6, 0.2, 0.1))
     q = robot.random_configurations(50, seed=3)
     a, b = robot.fk(q), moved.fk(q)
@@ -127,46 +117,22 @@ def _random_scene(rng: np.random.Generator) -> list[Box]:
     return boxes
 
 
-def _collision_parity(bullet: tuple[int, int, Panda], scenes: int, configs: int) -> None:
-    cid, body, robot = bullet
-    floor_shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.5], physicsClientId=cid)
-    floor = p.createMultiBody(0, floor_shape, basePosition=[0, 0, -0.5], physicsClientId=cid)
+def _collision_parity(bullet: BulletWorld, scenes: int, configs: int) -> None:
+    robot = bullet.robot
     rng = np.random.default_rng(2024)
     theirs_all: list[np.ndarray] = []
     ours_all: dict[str, list[np.ndarray]] = {"hull": [], "capsules": []}
-    try:
-        for s in range(scenes):
-            boxes = _random_scene(rng)
-            bodies = []
-            for b in boxes:
-                shape = p.createCollisionShape(
-                    p.GEOM_BOX, halfExtents=list(b.half_size), physicsClientId=cid
-                )
-                bodies.append(
-                    p.createMultiBody(
-                        0,
-                        shape,
-                        basePosition=b.center,
-                        baseOrientation=b.quat_xyzw,
-                        physicsClientId=cid,
-                    )
-                )
-            q = robot.random_configurations(configs, seed=100 + s)
-            for g, hit in _check_both(robot, q, obstacles=boxes, self_collision=False).items():
-                ours_all[g].append(hit)
-            theirs = np.zeros(configs, dtype=bool)
+    for s in range(scenes):
+        boxes = _random_scene(rng)
+        q = robot.random_configurations(configs, seed=100 + s)
+        for g, hit in _check_both(robot, q, obstacles=boxes, self_collision=False).items():
+            ours_all[g].append(hit)
+        theirs = np.zeros(configs, dtype=bool)
+        with BulletWorld(robot, boxes, floor=True) as world:
             for k in range(configs):
-                _set(cid, body, q[k], robot.finger_opening)
-                hit = any(p.getClosestPoints(body, o, 0.0, physicsClientId=cid) for o in bodies)
-                if not hit:  # the base (link -1) stands on the floor
-                    pts = p.getClosestPoints(body, floor, 0.0, physicsClientId=cid)
-                    hit = any(pt[3] != -1 for pt in pts)
-                theirs[k] = hit
-            theirs_all.append(theirs)
-            for o in bodies:
-                p.removeBody(o, physicsClientId=cid)
-    finally:
-        p.removeBody(floor, physicsClientId=cid)
+                world.set(q[k])
+                theirs[k] = world.hits_boxes() or world.hits_floor()
+        theirs_all.append(theirs)
     theirs = np.concatenate(theirs_all)
     assert theirs.mean() > 0.1  # the scenes do get in the way
     _compare(
@@ -176,67 +142,43 @@ def _collision_parity(bullet: tuple[int, int, Panda], scenes: int, configs: int)
     )
 
 
-def test_box_collisions_match_pybullet(bullet: tuple[int, int, Panda]) -> None:
+def test_box_collisions_match_pybullet(bullet: BulletWorld) -> None:
     _collision_parity(bullet, scenes=20, configs=500)
 
 
 @pytest.mark.slow
-def test_box_collisions_match_pybullet_large(bullet: tuple[int, int, Panda]) -> None:
+def test_box_collisions_match_pybullet_large(bullet: BulletWorld) -> None:
     _collision_parity(bullet, scenes=100, configs=1000)
 
 
 @pytest.mark.parametrize("name", ["wall", "window", "open_box"])
-def test_paper_scenes_match_pybullet(bullet: tuple[int, int, Panda], name: str) -> None:
+def test_paper_scenes_match_pybullet(name: str) -> None:
     from mace.tasks import scenes
 
-    cid, _, _ = bullet
     scene = getattr(scenes, name)()
     robot = scene.robot
-    body = p.loadURDF(
-        str(robot.urdf_path),
-        basePosition=robot.base_position,
-        useFixedBase=True,
-        physicsClientId=cid,
-    )
-    bodies = []
-    for b in scene.obstacles:
-        shape = p.createCollisionShape(
-            p.GEOM_BOX, halfExtents=list(b.half_size), physicsClientId=cid
-        )
-        bodies.append(
-            p.createMultiBody(
-                0, shape, basePosition=b.center, baseOrientation=b.quat_xyzw, physicsClientId=cid
-            )
-        )
-    try:
-        q = robot.random_configurations(1000, seed=7)
-        ours = _check_both(robot, q, obstacles=scene.obstacles, floor=False, self_collision=False)
-        theirs = np.zeros(len(q), dtype=bool)
+    q = robot.random_configurations(1000, seed=7)
+    ours = _check_both(robot, q, obstacles=scene.obstacles, floor=False, self_collision=False)
+    theirs = np.zeros(len(q), dtype=bool)
+    with BulletWorld(robot, scene.obstacles) as world:
         for k in range(len(q)):
-            _set(cid, body, q[k], robot.finger_opening)
-            theirs[k] = any(p.getClosestPoints(body, o, 0.0, physicsClientId=cid) for o in bodies)
-    finally:
-        for o in [*bodies, body]:
-            p.removeBody(o, physicsClientId=cid)
+            world.set(q[k])
+            theirs[k] = world.hits_boxes()
     assert theirs.any()
     _compare(f"{name}, 1000 configs", theirs, ours)
 
 
-def _self_parity(bullet: tuple[int, int, Panda], n: int) -> None:
-    cid, body, robot = bullet
+def _self_parity(bullet: BulletWorld, n: int) -> None:
+    robot = bullet.robot
     q = robot.random_configurations(n, seed=5)
     ours = {
         g: ArmChecker(robot, floor=False, geometry=g).check_detailed(q).verdict == 4
         for g in ("hull", "capsules")
     }
-    index = {n: i - 1 for i, n in enumerate(robot.link_names)}  # PyBullet link indices
-    pairs = [(index[a], index[b]) for a, b in robot.self_collision_pairs]
     theirs = np.zeros(len(q), dtype=bool)
     for k in range(len(q)):
-        _set(cid, body, q[k], robot.finger_opening)
-        theirs[k] = any(
-            p.getClosestPoints(body, body, 0.0, a, b, physicsClientId=cid) for a, b in pairs
-        )
+        bullet.set(q[k])
+        theirs[k] = bullet.hits_itself(robot.self_collision_pairs)
     _compare(f"self-collision, {n} configs", theirs, {"hull": ours["hull"]})
     # the capsules alone: no misses, but about twice PyBullet's rate
     misses = int(np.sum(theirs & ~ours["capsules"]))
@@ -244,10 +186,10 @@ def _self_parity(bullet: tuple[int, int, Panda], n: int) -> None:
     assert misses == 0
 
 
-def test_self_collisions_are_conservative(bullet: tuple[int, int, Panda]) -> None:
+def test_self_collisions_are_conservative(bullet: BulletWorld) -> None:
     _self_parity(bullet, 1000)
 
 
 @pytest.mark.slow
-def test_self_collisions_are_conservative_large(bullet: tuple[int, int, Panda]) -> None:
+def test_self_collisions_are_conservative_large(bullet: BulletWorld) -> None:
     _self_parity(bullet, 10000)

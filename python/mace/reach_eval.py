@@ -409,28 +409,14 @@ def render_arms(
     the middle of the obstacles and the target. Returns ``(fig, axes)``."""
     import pybullet as pb
 
+    from mace._bullet import BulletWorld
     from mace.plots import _pyplot
 
     plt = _pyplot()
     q = configs.detach().cpu().numpy() if hasattr(configs, "detach") else np.asarray(configs)
     q = np.asarray(q, dtype=np.float64).reshape(-1, robot.dof)
-    cid = pb.connect(pb.DIRECT)
-    try:
-        body = pb.loadURDF(
-            str(robot.urdf_path),
-            basePosition=list(robot.base_position),
-            useFixedBase=True,
-            physicsClientId=cid,
-        )
-        moving, fingers = [], []
-        for j in range(pb.getNumJoints(body, physicsClientId=cid)):
-            kind = pb.getJointInfo(body, j, physicsClientId=cid)[2]
-            if kind == pb.JOINT_REVOLUTE:
-                moving.append(j)
-            elif kind == pb.JOINT_PRISMATIC:
-                fingers.append(j)
-        for j in fingers:
-            pb.resetJointState(body, j, float(robot.finger_opening), physicsClientId=cid)
+    with BulletWorld(robot) as world:
+        cid = world.cid
         look = [np.asarray(b.center, dtype=np.float64) for b in obstacles]
         for b in obstacles:
             shape = pb.createVisualShape(
@@ -467,14 +453,11 @@ def render_arms(
         proj = pb.computeProjectionMatrixFOV(50.0, w / h, 0.05, 10.0, physicsClientId=cid)
         images = []
         for k in range(len(q)):
-            for j, v in zip(moving, q[k], strict=True):
-                pb.resetJointState(body, j, float(v), physicsClientId=cid)
+            world.set(q[k])
             img = pb.getCameraImage(
                 w, h, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=cid
             )[2]
             images.append(np.reshape(np.asarray(img, dtype=np.uint8), (h, w, 4))[..., :3])
-    finally:
-        pb.disconnect(cid)
     n = max(len(images), 1)
     nrows = math.ceil(n / ncols)
     fig, axes = plt.subplots(
