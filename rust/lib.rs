@@ -16,6 +16,7 @@ pub mod hull;
 pub mod kinematics;
 pub mod knn;
 pub mod layout;
+pub mod mixture;
 pub mod real;
 #[doc(hidden)]
 pub mod testing;

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from torch import Tensor
 
 import mace
 from mace.models import AutoregressiveIK, ik_training_data
@@ -175,3 +176,101 @@ def test_bad_arguments() -> None:
     with pytest.raises(mace.InputError, match="min_std"):
         AutoregressiveIK([0.0], [1.0], min_std=0.0)
     assert m.sample(0).shape == (0, 3)
+
+
+# ---------------------------------------------------------------- the Rust kernels vs torch
+
+
+def _both(m: AutoregressiveIK, fn):
+    """``fn(m)`` with the Rust kernels and with the torch reference implementation."""
+    m.native = True
+    a = fn(m)
+    m.native = False
+    try:
+        return a, fn(m)
+    finally:
+        m.native = True
+
+
+@pytest.mark.parametrize("n", [1, 2, 63, 700])
+def test_rust_sampler_matches_torch(n: int) -> None:
+    m = AutoregressiveIK.for_robot(Panda(), reach=0.9)  # the paper's size, random weights
+    m.set_target([0.3, -0.2, 0.5])
+    assert m._native_ok()
+    targets = torch.rand(n, 3)
+    for target in (None, targets):
+
+        def draw(mm: AutoregressiveIK, target=target) -> Tensor:
+            return mm.sample(n, target, generator=torch.Generator().manual_seed(5))
+
+        a, b = _both(m, draw)
+        assert a.dtype == b.dtype == torch.float32 and a.shape == b.shape == (n, 7)
+        # the same random numbers give the same draws, up to float32 rounding (a component
+        # choice could flip on a rounding tie; none does here)
+        torch.testing.assert_close(a, b, rtol=0, atol=2e-4)
+        assert bool(((a >= m.lower) & (a <= m.upper)).all())
+
+
+def test_rust_sampler_is_reproducible_and_cpu_only() -> None:
+    m = _small(dof=4)
+    a = m.sample(1000, generator=torch.Generator().manual_seed(1))
+    b = m.sample(1000, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(a, b)
+    m64 = _small(dof=4).double()
+    assert m64._native_ok() is False  # float64 weights: torch runs it
+    assert m64.sample(5).shape == (5, 4)
+
+
+def test_rust_log_prob_and_gradient_match_torch() -> None:
+    m = AutoregressiveIK.for_robot(Panda(), reach=0.9)
+    x = m.sample(300, torch.rand(300, 3), generator=torch.Generator().manual_seed(2))
+    targets = torch.rand(300, 3)
+    weights = torch.linspace(-1.0, 2.0, 300)
+
+    def lp_and_grads(mm: AutoregressiveIK, target) -> tuple[Tensor, list[Tensor]]:
+        mm.zero_grad(set_to_none=True)
+        lp = mm.log_prob(x, target)
+        (weights * lp).sum().backward()
+        return lp.detach(), [p.grad.clone() for p in mm.mlp.parameters()]
+
+    for target in (targets, None):
+        (lp_a, g_a), (lp_b, g_b) = _both(m, lambda mm, t=target: lp_and_grads(mm, t))
+        torch.testing.assert_close(lp_a, lp_b, rtol=1e-5, atol=1e-3)
+        for ga, gb in zip(g_a, g_b, strict=True):
+            assert float((ga - gb).norm() / gb.norm()) < 1e-4
+    # the masked first-layer rows still get exactly zero gradient
+    g0 = g_a[0]
+    assert bool((g0[0, 3:] == 0).all()) and bool((g0[5, 8:] == 0).all())
+
+
+def test_log_prob_gradient_with_respect_to_x_uses_torch() -> None:
+    m = _small(dof=3)
+    x = (torch.rand(100, 3) - 0.5).requires_grad_()
+    m.log_prob(x).sum().backward()  # the Rust kernel has no gradient for x: torch's path
+    assert x.grad is not None and bool(torch.isfinite(x.grad).all())
+
+
+def test_rust_kernels_reject_bad_arrays() -> None:
+    from mace import _core
+
+    m = _small(dof=3)
+    model = m._native_args()
+    w, b, min_std, mean_range, k = model
+    cond = np.zeros(3, dtype=np.float32)
+    pick = np.full((4, 3), 0.5, dtype=np.float32)
+    g = np.ones(4, np.float32)
+    with pytest.raises(mace.InputError, match="eps"):
+        _core.ar_mixture_sample(model, cond, pick, pick[:, :2].copy())
+    with pytest.raises(mace.InputError, match="cond"):
+        _core.ar_mixture_sample(model, np.zeros((2, 3), np.float32), pick, pick)
+    with pytest.raises(mace.InputError, match="weights"):
+        _core.ar_mixture_sample((w[:-1], b[:-1], min_std, mean_range, k), cond, pick, pick)
+    with pytest.raises(mace.InputError, match="weights"):  # 6 outputs are not 3 components
+        _core.ar_mixture_sample((w, b, min_std, mean_range, 3), cond, pick, pick)
+    gw, gb = [np.empty_like(a) for a in w], [np.empty_like(a) for a in b]
+    with pytest.raises(mace.InputError, match="grad_weights"):
+        _core.ar_mixture_log_prob_grad(model, cond, pick, g, gw[:1], gb)
+    with pytest.raises(TypeError, match="borrowed"):  # an output aliasing an input
+        _core.ar_mixture_log_prob_grad(model, cond, pick, g, w, gb)
+    with pytest.raises(TypeError):
+        _core.ar_mixture_log_prob(model, cond, pick.astype(np.float64))

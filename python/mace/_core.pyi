@@ -122,3 +122,20 @@ def fit_capsules(
     points: npt.NDArray[np.float64], pieces: int, pad: float
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
 def hull_vertices(points: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], float]: ...
+
+# autoregressive mixture MLPs (mace.models.AutoregressiveIK): the model is the tuple
+# (weights, biases, min_std, mean_range, components), weights[k] (dof, fan_in, fan_out) and
+# biases[k] (dof, 1, fan_out), float32 C-contiguous
+_F32 = npt.NDArray[np.float32]
+_ArModel = tuple[list[_F32], list[_F32], _F32, float, int]
+
+def ar_mixture_sample(model: _ArModel, cond: _F32, pick: _F32, eps: _F32) -> _F32: ...
+def ar_mixture_log_prob(model: _ArModel, cond: _F32, u: _F32) -> _F32: ...
+def ar_mixture_log_prob_grad(
+    model: _ArModel,
+    cond: _F32,
+    u: _F32,
+    g: _F32,
+    grad_weights: list[_F32],
+    grad_biases: list[_F32],
+) -> _F32: ...

@@ -13,6 +13,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 mod contacts;
 mod kinematics;
+mod mixture;
 mod scoring;
 
 create_exception!(
@@ -58,5 +59,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     scoring::register(m)?;
     contacts::register(m)?;
     kinematics::register(m)?;
+    mixture::register(m)?;
     Ok(())
 }

@@ -23,6 +23,13 @@ a limit (means are at most 5 % of the range outside it) onto the limit, so the t
 elites — configurations within the limits — get their exact mixture log-likelihood, and the
 density integrates to 1 over the real line.
 
+On the CPU with float32 weights (the default), sampling and the log-likelihood with its
+gradient run in mace's Rust core (``mace._core.ar_mixture_*``: the whole batch in one call,
+the GIL released, the rows split over rayon's threads — ``RAYON_NUM_THREADS`` caps them —
+the weights read zero-copy from the parameters); elsewhere (CUDA, float64, gradients with
+respect to the configurations) the same maths runs in torch. ``model.native = False``
+forces the torch implementation, the reference the tests compare the Rust kernels with.
+
 A model is conditioned on one target at a time — :meth:`AutoregressiveIK.set_target` — so
 that it satisfies the :class:`mace.Model` protocol (``sample(n)``, ``log_prob(x)``,
 ``tunable_parameters()``); ``sample`` and ``log_prob`` also take an explicit per-sample
@@ -39,6 +46,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from mace import _core
 from mace.errors import InputError
 
 if TYPE_CHECKING:
@@ -50,6 +58,11 @@ _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 #: Format tag of the exported weight files (:meth:`AutoregressiveIK.export`).
 WEIGHTS_FORMAT = "mace-autoregressive-ik/1"
+
+#: Batches of at least this many rows take the Rust log-likelihood (and gradient); smaller
+#: ones stay in torch, whose small matrix products and autograd were as fast or faster in
+#: ``benches/ik_sampler.py`` (16 rows, the box tuning's elites: about equal).
+NATIVE_LOG_PROB_MIN_ROWS = 64
 
 
 class StackedMLP(nn.Module):
@@ -229,6 +242,9 @@ class AutoregressiveIK(nn.Module):
             "mean_range": float(mean_range),
         }
         self.mean_range = float(mean_range)
+        #: run sampling and the log-likelihood in the Rust core when the model is on the CPU
+        #: in float32 (see the module docstring); False: always the torch implementation
+        self.native = True
         self.register_buffer("min_std_u", (float(min_std) * 2 / (hi - lo)).float())
         self.register_buffer("lower", lo)
         self.register_buffer("upper", hi)
@@ -304,6 +320,11 @@ class AutoregressiveIK(nn.Module):
         n, d = x.shape
         u = self._normalise(x)
         cond = self._condition(target, n)
+        native = n >= NATIVE_LOG_PROB_MIN_ROWS and self._native_ok()
+        if native and not (u.requires_grad or cond.requires_grad):
+            params = (*self.mlp.weights, *self.mlp.biases)
+            lp = _NativeLogProb.apply(self, u.contiguous(), cond.contiguous(), *params)
+            return lp + self._log_jacobian()
         # all nets at once: net i sees the condition and u_1..u_{i-1} (later joints zeroed)
         mask = torch.tril(torch.ones(d, d - 1, device=x.device), diagonal=-1)  # (J, J-1)
         prev = u[None, :, : d - 1] * mask[:, None, :]  # (J, n, J-1)
@@ -312,6 +333,25 @@ class AutoregressiveIK(nn.Module):
         z = (u.T[:, :, None] - mu) / std  # (J, n, K)
         comp = logw - 0.5 * z * z - torch.log(std) - _HALF_LOG_2PI
         return torch.logsumexp(comp, dim=2).sum(dim=0) + self._log_jacobian()
+
+    def _native_ok(self) -> bool:
+        """Whether the Rust kernels apply: CPU float32 contiguous weights, ``native`` set."""
+        if not self.native or self.lower.device.type != "cpu":
+            return False
+        return all(
+            p.dtype == torch.float32 and p.device.type == "cpu" and p.is_contiguous()
+            for p in self.mlp.parameters()
+        )
+
+    def _native_args(self) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, float, int]:
+        """The arguments the ``_core.ar_mixture_*`` kernels share (zero-copy views)."""
+        return (
+            [w.detach().numpy() for w in self.mlp.weights],
+            [b.detach().numpy() for b in self.mlp.biases],
+            self.min_std_u.numpy(),
+            self.mean_range,
+            self.components,
+        )
 
     def sample(
         self, n: int, target: Tensor | None = None, generator: torch.Generator | None = None
@@ -330,14 +370,29 @@ class AutoregressiveIK(nn.Module):
         # per joint for the offset
         pick = torch.rand((n, self.dof), device=dev, generator=generator)
         eps = torch.randn((n, self.dof), device=dev, generator=generator)
-        u = torch.empty((n, self.dof), device=dev, dtype=cond.dtype)
-        inp = torch.empty((n, self.cond_dim + self.dof), device=dev, dtype=cond.dtype)
-        inp[:, : self.cond_dim] = cond
-        nets = self.mlp.inference_nets()
-        scratch = cond.new_empty((2, n, nets[0][0][0].shape[1]))
         # with one target for all samples the first joint's net sees the same input in every
         # row: evaluate it once
         shared = n > 1 and (target is None or torch.as_tensor(target).ndim == 1)
+        if self._native_ok() and n > 0:
+            c = cond[0] if shared else cond
+            u_np = _core.ar_mixture_sample(
+                self._native_args(), c.contiguous().numpy(), pick.numpy(), eps.numpy()
+            )
+            u = torch.from_numpy(u_np)
+        else:
+            u = self._sample_torch(n, cond, pick, eps, shared)
+        q = self.lower + (u + 1) * (self.upper - self.lower) / 2
+        return torch.minimum(torch.maximum(q, self.lower), self.upper)
+
+    def _sample_torch(
+        self, n: int, cond: Tensor, pick: Tensor, eps: Tensor, shared: bool
+    ) -> Tensor:
+        """Normalised joints ``(n, dof)`` for the random numbers ``pick``, ``eps`` (torch)."""
+        u = torch.empty((n, self.dof), device=cond.device, dtype=cond.dtype)
+        inp = torch.empty((n, self.cond_dim + self.dof), device=cond.device, dtype=cond.dtype)
+        inp[:, : self.cond_dim] = cond
+        nets = self.mlp.inference_nets()
+        scratch = cond.new_empty((2, n, nets[0][0][0].shape[1]))
         for i in range(self.dof):
             rows = 1 if (i == 0 and shared) else n
             out = self.mlp.forward_into(nets[i], inp[:rows, : self.cond_dim + i], scratch)
@@ -348,8 +403,7 @@ class AutoregressiveIK(nn.Module):
             ui = (mu.gather(1, k) + std.gather(1, k) * eps[:, i : i + 1]).clamp_(-1.0, 1.0)
             u[:, i : i + 1] = ui
             inp[:, self.cond_dim + i : self.cond_dim + i + 1] = ui
-        q = self.lower + (u + 1) * (self.upper - self.lower) / 2
-        return torch.minimum(torch.maximum(q, self.lower), self.upper)
+        return u
 
     def tunable_parameters(self) -> list[nn.Parameter]:
         """All the weights (the model's log-likelihood is exact)."""
@@ -438,6 +492,41 @@ class AutoregressiveIK(nn.Module):
             opt.step()
             losses.append(float(loss.detach()))
         return losses
+
+
+class _NativeLogProb(torch.autograd.Function):
+    """The mixture log-likelihood (no Jacobian) of normalised joints in the Rust core, with
+    the gradient with respect to every weight (the forward pass is recomputed in the
+    backward; the weights are saved so that torch's version check catches in-place edits in
+    between). No gradient flows to the joints or the condition (the caller checks that none
+    is needed)."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, model: AutoregressiveIK, u: Tensor, cond: Tensor, *params: Tensor
+    ) -> Tensor:
+        ctx.model = model
+        ctx.save_for_backward(u, cond, *params)
+        lp = _core.ar_mixture_log_prob(model._native_args(), cond.numpy(), u.numpy())
+        return torch.from_numpy(lp)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
+        u, cond, *params = ctx.saved_tensors
+        model: AutoregressiveIK = ctx.model
+        g = grad.to(torch.float32).contiguous().numpy()
+        grads = [torch.empty_like(p, memory_format=torch.contiguous_format) for p in params]
+        half = len(grads) // 2
+        _core.ar_mixture_log_prob_grad(
+            model._native_args(),
+            cond.numpy(),
+            u.numpy(),
+            g,
+            [a.numpy() for a in grads[:half]],
+            [a.numpy() for a in grads[half:]],
+        )
+        return (None, None, None, *grads)
 
 
 def ik_training_data(
