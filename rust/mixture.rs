@@ -39,6 +39,26 @@ pub struct ArMixture<'a> {
     min_std: &'a [f32],
 }
 
+/// What [`ArMixture::forward_tape`] keeps for [`ArMixture::backward_tape`]: per net, its
+/// input and every layer's output (feature-major), as autograd would.
+pub struct Tape {
+    n: usize,
+    cond_dim: usize,
+    nets: Vec<NetTape>,
+}
+
+impl Tape {
+    /// Length of the condition the forward pass was conditioned on.
+    pub fn cond_dim(&self) -> usize {
+        self.cond_dim
+    }
+}
+
+struct NetTape {
+    inp: Vec<f32>,
+    acts: Vec<Vec<f32>>,
+}
+
 /// One net's slices of the weight and bias gradients, layer by layer.
 type NetGrads<'g> = (Vec<&'g mut [f32]>, Vec<&'g mut [f32]>);
 
@@ -386,25 +406,66 @@ impl<'a> ArMixture<'a> {
         Ok(())
     }
 
-    /// The gradient of `Σ_r g_r · lp_r` with respect to every weight and bias, written into
+    /// The log-likelihood as [`ArMixture::log_prob`] (nets in parallel, rows not split) and
+    /// the [`Tape`] its gradient needs.
+    pub fn forward_tape(&self, cond: Cond<'_>, u: &[f32]) -> Result<(Vec<f32>, Tape)> {
+        let dof = self.dof();
+        let n = u.len() / dof;
+        if u.len() != n * dof {
+            return Err(InputError::new("u", format!("expected (n, {dof})")));
+        }
+        self.check_cond(cond, n)?;
+        let parts: Vec<(NetTape, Vec<f32>)> = (0..dof)
+            .into_par_iter()
+            .map(|j| self.net_forward(j, cond, u, n))
+            .collect();
+        let mut lp = vec![0.0f32; n];
+        let mut nets = Vec::with_capacity(dof);
+        for (tape, part) in parts {
+            for (l, v) in lp.iter_mut().zip(&part) {
+                *l += v;
+            }
+            nets.push(tape);
+        }
+        Ok((
+            lp,
+            Tape {
+                n,
+                cond_dim: self.cond_dim,
+                nets,
+            },
+        ))
+    }
+
+    /// The gradient of `Σ_r g_r · lp_r` with respect to every weight and bias from the
+    /// `tape` of [`ArMixture::forward_tape`] on the same `u` and weights, written into
     /// `grad_w[k]` / `grad_b[k]` (the stacked shapes of the weights; every entry overwritten,
-    /// the first layer's unused rows with 0). Returns `lp (n,)` as a by-product. The nets run in
-    /// parallel; rows are not split (the tuning's minibatches of elites are small).
-    pub fn log_prob_backward(
+    /// the first layer's unused rows with 0). The nets run in parallel.
+    pub fn backward_tape(
         &self,
-        cond: Cond<'_>,
+        tape: &Tape,
         u: &[f32],
         g: &[f32],
         grad_w: Vec<&mut [f32]>,
         grad_b: Vec<&mut [f32]>,
-    ) -> Result<Vec<f32>> {
-        let dof = self.dof();
-        let n = g.len();
-        if u.len() != n * dof {
-            return Err(InputError::new("u", format!("expected ({n}, {dof})")));
+    ) -> Result<()> {
+        let (dof, n, layers) = (self.dof(), g.len(), self.layers());
+        let fits = tape.n == n
+            && tape.cond_dim == self.cond_dim
+            && tape.nets.len() == dof
+            && tape.nets.iter().all(|t| {
+                t.acts.len() == layers
+                    && t.acts
+                        .iter()
+                        .enumerate()
+                        .all(|(k, a)| a.len() == self.sizes[k + 1] * n)
+            });
+        if !fits || u.len() != n * dof {
+            return Err(InputError::new(
+                "tape",
+                format!("the tape does not come from this model on {n} rows of u"),
+            ));
         }
-        self.check_cond(cond, n)?;
-        let layers = self.layers();
         if grad_w.len() != layers || grad_b.len() != layers {
             return Err(InputError::new(
                 "grads",
@@ -427,45 +488,36 @@ impl<'a> ArMixture<'a> {
                 per_net[j].1.push(b);
             }
         }
-        let parts: Vec<Vec<f32>> = per_net
+        per_net
             .into_par_iter()
+            .zip(&tape.nets)
             .enumerate()
-            .map(|(j, (gw, gb))| self.net_backward(j, cond, u, g, gw, gb))
-            .collect();
-        let mut lp = vec![0.0f32; n];
-        for part in &parts {
-            for (l, v) in lp.iter_mut().zip(part) {
-                *l += v;
-            }
-        }
-        Ok(lp)
+            .for_each(|(j, (grads, nt))| self.net_backward(j, nt, u, g, grads));
+        Ok(())
     }
 
-    fn net_backward(
+    /// [`ArMixture::forward_tape`] then [`ArMixture::backward_tape`]; returns `lp`.
+    pub fn log_prob_backward(
         &self,
-        j: usize,
         cond: Cond<'_>,
         u: &[f32],
         g: &[f32],
-        mut gw: Vec<&mut [f32]>,
-        mut gb: Vec<&mut [f32]>,
-    ) -> Vec<f32> {
-        let (n, dof, layers, no) = (g.len(), self.dof(), self.layers(), self.outputs());
-        if let Some(first) = gw.first_mut() {
-            let used = self.inputs[j] * self.sizes[1];
-            first[used..].fill(0.0);
+        grad_w: Vec<&mut [f32]>,
+        grad_b: Vec<&mut [f32]>,
+    ) -> Result<Vec<f32>> {
+        if u.len() != g.len() * self.dof() {
+            return Err(InputError::new("g", "expected one entry per row of u"));
         }
-        if n == 0 {
-            for a in gw.iter_mut() {
-                a.fill(0.0);
-            }
-            for a in gb.iter_mut() {
-                a.fill(0.0);
-            }
-            return Vec::new();
-        }
+        let (lp, tape) = self.forward_tape(cond, u)?;
+        self.backward_tape(&tape, u, g, grad_w, grad_b)?;
+        Ok(lp)
+    }
+
+    /// Net `j`'s forward pass on all `n` rows, keeping its input and every layer's output;
+    /// returns them and its per-row log-density.
+    fn net_forward(&self, j: usize, cond: Cond<'_>, u: &[f32], n: usize) -> (NetTape, Vec<f32>) {
+        let (dof, layers) = (self.dof(), self.layers());
         let inp = self.input(cond, u, j, 0, n);
-        // forward (feature-major, n columns), keeping every layer's output
         let mut acts: Vec<Vec<f32>> = Vec::with_capacity(layers);
         for k in 0..layers {
             let mut out = vec![0.0f32; self.sizes[k + 1] * n];
@@ -475,26 +527,54 @@ impl<'a> ArMixture<'a> {
             }
             acts.push(out);
         }
+        let out = &acts[layers - 1];
+        let mut st = Stats::new(self.components);
+        let lp = (0..n)
+            .map(|r| {
+                self.mixture(j, out, n, r, &mut st);
+                st.log_density(u[r * dof + j])
+            })
+            .collect();
+        (NetTape { inp, acts }, lp)
+    }
+
+    fn net_backward(
+        &self,
+        j: usize,
+        nt: &NetTape,
+        u: &[f32],
+        g: &[f32],
+        (mut gw, mut gb): NetGrads<'_>,
+    ) {
+        let (n, dof, layers, no) = (g.len(), self.dof(), self.layers(), self.outputs());
+        if let Some(first) = gw.first_mut() {
+            let used = self.inputs[j] * self.sizes[1];
+            first[used..].fill(0.0);
+        }
+        if n == 0 {
+            for a in gw.iter_mut().chain(gb.iter_mut()) {
+                a.fill(0.0);
+            }
+            return;
+        }
+        let (inp, acts) = (&nt.inp, &nt.acts);
         // d(Σ g·lp)/d(raw outputs), feature-major
         let out = &acts[layers - 1];
         let mut dz = vec![0.0f32; no * n];
         let mut st = Stats::new(self.components);
         let mut d = vec![0.0f32; no];
-        let lp: Vec<f32> = (0..n)
-            .map(|r| {
-                self.mixture(j, out, n, r, &mut st);
-                let v = st.log_density(u[r * dof + j]);
-                st.grad(self.mean_range, g[r], &mut d);
-                for (i, di) in d.iter().enumerate() {
-                    dz[i * n + r] = *di;
-                }
-                v
-            })
-            .collect();
+        for r in 0..n {
+            self.mixture(j, out, n, r, &mut st);
+            st.log_density(u[r * dof + j]);
+            st.grad(self.mean_range, g[r], &mut d);
+            for (i, di) in d.iter().enumerate() {
+                dz[i * n + r] = *di;
+            }
+        }
         for k in (0..layers).rev() {
             let fo = self.sizes[k + 1];
             let fi = self.fan_in(j, k);
-            let h: &[f32] = if k == 0 { &inp } else { &acts[k - 1] };
+            let h: &[f32] = if k == 0 { inp } else { &acts[k - 1] };
             // SAFETY: dW (fi × fo, row-major) = Hᵀ-major (fi × n) · dZᵀ-major transposed
             // (n × fo: column stride n, row stride 1).
             unsafe {
@@ -542,7 +622,6 @@ impl<'a> ArMixture<'a> {
                 dz = dh;
             }
         }
-        lp
     }
 }
 
@@ -1041,6 +1120,20 @@ mod tests {
         )
         .is_err());
         assert!(ArMixture::new(o.sizes.clone(), w, b, 2, 2, 1.1, &[0.1, 0.0, 0.1]).is_err());
+        // a tape from other rows does not fit
+        let (_, tape) = m
+            .forward_tape(Cond::Shared(&[0.0, 0.0]), &[0.0; 6])
+            .unwrap();
+        let mut gw: Vec<Vec<f32>> = o.w.iter().map(|v| vec![0.0; v.len()]).collect();
+        let mut gb: Vec<Vec<f32>> = o.b.iter().map(|v| vec![0.0; v.len()]).collect();
+        fn grads(v: &mut [Vec<f32>]) -> Vec<&mut [f32]> {
+            v.iter_mut().map(|v| &mut v[..]).collect()
+        }
+        assert!(m
+            .backward_tape(&tape, &[0.0; 3], &[1.0], grads(&mut gw), grads(&mut gb))
+            .is_err());
+        m.backward_tape(&tape, &[0.0; 6], &[1.0; 2], grads(&mut gw), grads(&mut gb))
+            .unwrap();
         // an empty batch is fine
         let mut none: Vec<f32> = Vec::new();
         m.sample(Cond::Shared(&[0.0, 0.0]), &[], &[], &mut none)

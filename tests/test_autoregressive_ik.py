@@ -268,9 +268,15 @@ def test_rust_kernels_reject_bad_arrays() -> None:
     with pytest.raises(mace.InputError, match="weights"):  # 6 outputs are not 3 components
         _core.ar_mixture_sample((w, b, min_std, mean_range, 3), cond, pick, pick)
     gw, gb = [np.empty_like(a) for a in w], [np.empty_like(a) for a in b]
+    lp, tape = _core.ar_mixture_log_prob_tape(model, cond, pick)
+    assert lp.shape == (4,)
     with pytest.raises(mace.InputError, match="grad_weights"):
-        _core.ar_mixture_log_prob_grad(model, cond, pick, g, gw[:1], gb)
+        _core.ar_mixture_backward(model, tape, pick, g, gw[:1], gb)
+    with pytest.raises(mace.InputError, match="tape"):  # the tape of other rows
+        _core.ar_mixture_backward(model, tape, pick[:2].copy(), g[:2].copy(), gw, gb)
     with pytest.raises(TypeError, match="borrowed"):  # an output aliasing an input
-        _core.ar_mixture_log_prob_grad(model, cond, pick, g, w, gb)
+        _core.ar_mixture_backward(model, tape, pick, g, w, gb)
+    _core.ar_mixture_backward(model, tape, pick, g, gw, gb)
+    assert all(np.isfinite(a).all() for a in gw + gb)
     with pytest.raises(TypeError):
         _core.ar_mixture_log_prob(model, cond, pick.astype(np.float64))

@@ -6,11 +6,16 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "ArMixtureTape",
     "ArmCollisionChecker",
     "InputError",
     "KinematicChain",
     "__version__",
     "_panic_for_tests",
+    "ar_mixture_backward",
+    "ar_mixture_log_prob",
+    "ar_mixture_log_prob_tape",
+    "ar_mixture_sample",
     "chamfer_k",
     "finger_contacts",
     "finger_contacts_mesh",
@@ -131,11 +136,18 @@ _ArModel = tuple[list[_F32], list[_F32], _F32, float, int]
 
 def ar_mixture_sample(model: _ArModel, cond: _F32, pick: _F32, eps: _F32) -> _F32: ...
 def ar_mixture_log_prob(model: _ArModel, cond: _F32, u: _F32) -> _F32: ...
-def ar_mixture_log_prob_grad(
+def ar_mixture_log_prob_tape(
+    model: _ArModel, cond: _F32, u: _F32
+) -> tuple[_F32, ArMixtureTape]: ...
+def ar_mixture_backward(
     model: _ArModel,
-    cond: _F32,
+    tape: ArMixtureTape,
     u: _F32,
     g: _F32,
     grad_weights: list[_F32],
     grad_biases: list[_F32],
-) -> _F32: ...
+) -> None: ...
+
+@final
+class ArMixtureTape:
+    """The activations ar_mixture_log_prob_tape keeps for ar_mixture_backward."""

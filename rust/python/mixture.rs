@@ -4,7 +4,7 @@
 //! tensors) on every call.
 
 use super::{detached, input_error, InputError};
-use crate::mixture::{ArMixture, Cond};
+use crate::mixture::{ArMixture, Cond, Tape};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
@@ -15,6 +15,13 @@ use pyo3::prelude::*;
 
 fn contiguous<'a>(a: Option<&'a [f32]>, what: &str) -> PyResult<&'a [f32]> {
     a.ok_or_else(|| InputError::new_err(format!("{what}: must be C-contiguous")))
+}
+
+fn slices<'a>(arrays: &'a [PyReadonlyArray3<'_, f32>], what: &str) -> PyResult<Vec<&'a [f32]>> {
+    arrays
+        .iter()
+        .map(|a| contiguous(a.as_slice().ok(), what))
+        .collect()
 }
 
 /// One model's arrays, borrowed: the tuple `(weights, biases, min_std, mean_range,
@@ -55,14 +62,13 @@ impl Model<'_> {
         cond: &'s PyReadonlyArrayDyn<'_, f32>,
         n: usize,
     ) -> PyResult<(ArMixture<'s>, Cond<'s>)> {
-        let slices = |arrays: &'s [PyReadonlyArray3<'_, f32>], what: &str| {
-            arrays
-                .iter()
-                .map(|a| contiguous(a.as_slice().ok(), what))
-                .collect::<PyResult<Vec<_>>>()
-        };
         let (c, cond_dim) = cond_of(cond, n)?;
-        let model = ArMixture::new(
+        Ok((self.core(cond_dim)?, c))
+    }
+
+    /// The core's view of the model with a condition of `cond_dim` numbers.
+    fn core(&self, cond_dim: usize) -> PyResult<ArMixture<'_>> {
+        ArMixture::new(
             self.sizes()?,
             slices(&self.0, "weights")?,
             slices(&self.1, "biases")?,
@@ -71,8 +77,7 @@ impl Model<'_> {
             self.3,
             contiguous(self.2.as_slice().ok(), "min_std")?,
         )
-        .map_err(input_error)?;
-        Ok((model, c))
+        .map_err(input_error)
     }
 }
 
@@ -160,21 +165,47 @@ fn mut_slices<'a>(a: &'a mut [PyReadwriteArray3<'_, f32>]) -> PyResult<Vec<&'a m
         .collect()
 }
 
-/// The log-likelihood as `ar_mixture_log_prob`, returned, and the gradient of
-/// `Σ_r g_r · lp_r` with respect to every weight and bias, written into `grad_weights[k]` /
-/// `grad_biases[k]` (float32 arrays of the weights' shapes, overwritten).
+/// The activations `ar_mixture_log_prob_tape` keeps for `ar_mixture_backward`.
+#[pyclass(module = "mace._core", frozen)]
+pub struct ArMixtureTape {
+    tape: Tape,
+}
+
+/// `(lp (n,), tape)`: the log-likelihood as `ar_mixture_log_prob` (nets in parallel) and the
+/// activations its gradient needs.
 #[pyfunction]
-fn ar_mixture_log_prob_grad<'py>(
+fn ar_mixture_log_prob_tape<'py>(
     py: Python<'py>,
     model: Model<'py>,
     cond: PyReadonlyArrayDyn<'py, f32>,
     u: PyReadonlyArray2<'py, f32>,
+) -> PyResult<(Bound<'py, PyArray1<f32>>, ArMixtureTape)> {
+    let n = u.shape()[0];
+    let (m, c) = model.view(&cond, n)?;
+    let us = rows2("u", &u, m.dof())?;
+    let (lp, tape) = detached(py, || m.forward_tape(c, us))?.map_err(input_error)?;
+    Ok((
+        Array1::from_vec(lp).into_pyarray(py),
+        ArMixtureTape { tape },
+    ))
+}
+
+/// The gradient of `Σ_r g_r · lp_r` with respect to every weight and bias, from the `tape`
+/// of `ar_mixture_log_prob_tape` on the same `u` and weights, written into
+/// `grad_weights[k]` / `grad_biases[k]` (float32 arrays of the weights' shapes, every entry
+/// overwritten).
+#[pyfunction]
+fn ar_mixture_backward<'py>(
+    py: Python<'py>,
+    model: Model<'py>,
+    tape: &ArMixtureTape,
+    u: PyReadonlyArray2<'py, f32>,
     g: PyReadonlyArray1<'py, f32>,
     mut grad_weights: Vec<PyReadwriteArray3<'py, f32>>,
     mut grad_biases: Vec<PyReadwriteArray3<'py, f32>>,
-) -> PyResult<Bound<'py, PyArray1<f32>>> {
+) -> PyResult<()> {
     let n = u.shape()[0];
-    let (m, c) = model.view(&cond, n)?;
+    let m = model.core(tape.tape.cond_dim())?;
     let us = rows2("u", &u, m.dof())?;
     let gs = g
         .as_slice()
@@ -195,13 +226,14 @@ fn ar_mixture_log_prob_grad<'py>(
     }
     let gw = mut_slices(&mut grad_weights)?;
     let gb = mut_slices(&mut grad_biases)?;
-    let lp = detached(py, || m.log_prob_backward(c, us, gs, gw, gb))?.map_err(input_error)?;
-    Ok(Array1::from_vec(lp).into_pyarray(py))
+    detached(py, || m.backward_tape(&tape.tape, us, gs, gw, gb))?.map_err(input_error)
 }
 
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(ar_mixture_sample, m)?)?;
     m.add_function(wrap_pyfunction!(ar_mixture_log_prob, m)?)?;
-    m.add_function(wrap_pyfunction!(ar_mixture_log_prob_grad, m)?)?;
+    m.add_class::<ArMixtureTape>()?;
+    m.add_function(wrap_pyfunction!(ar_mixture_log_prob_tape, m)?)?;
+    m.add_function(wrap_pyfunction!(ar_mixture_backward, m)?)?;
     Ok(())
 }

@@ -496,9 +496,10 @@ class AutoregressiveIK(nn.Module):
 
 class _NativeLogProb(torch.autograd.Function):
     """The mixture log-likelihood (no Jacobian) of normalised joints in the Rust core, with
-    the gradient with respect to every weight (the forward pass is recomputed in the
+    the gradient with respect to every weight. When a gradient may be needed the forward
+    pass keeps its activations (``_core.ArMixtureTape``, what autograd would keep) for the
     backward; the weights are saved so that torch's version check catches in-place edits in
-    between). No gradient flows to the joints or the condition (the caller checks that none
+    between. No gradient flows to the joints or the condition (the caller checks that none
     is needed)."""
 
     @staticmethod
@@ -506,26 +507,30 @@ class _NativeLogProb(torch.autograd.Function):
         ctx: Any, model: AutoregressiveIK, u: Tensor, cond: Tensor, *params: Tensor
     ) -> Tensor:
         ctx.model = model
-        ctx.save_for_backward(u, cond, *params)
-        lp = _core.ar_mixture_log_prob(model._native_args(), cond.numpy(), u.numpy())
+        args = model._native_args()
+        if any(ctx.needs_input_grad[3:]):  # a weight needs its gradient
+            lp, ctx.tape = _core.ar_mixture_log_prob_tape(args, cond.numpy(), u.numpy())
+            ctx.save_for_backward(u, *params)
+        else:
+            lp = _core.ar_mixture_log_prob(args, cond.numpy(), u.numpy())
         return torch.from_numpy(lp)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
-        u, cond, *params = ctx.saved_tensors
-        model: AutoregressiveIK = ctx.model
+        u, *params = ctx.saved_tensors
         g = grad.to(torch.float32).contiguous().numpy()
         grads = [torch.empty_like(p, memory_format=torch.contiguous_format) for p in params]
         half = len(grads) // 2
-        _core.ar_mixture_log_prob_grad(
-            model._native_args(),
-            cond.numpy(),
+        _core.ar_mixture_backward(
+            ctx.model._native_args(),
+            ctx.tape,
             u.numpy(),
             g,
             [a.numpy() for a in grads[:half]],
             [a.numpy() for a in grads[half:]],
         )
+        ctx.tape = None  # the activations are freed once used
         return (None, None, None, *grads)
 
 
