@@ -280,3 +280,53 @@ def test_rust_kernels_reject_bad_arrays() -> None:
     assert all(np.isfinite(a).all() for a in gw + gb)
     with pytest.raises(TypeError):
         _core.ar_mixture_log_prob(model, cond, pick.astype(np.float64))
+
+
+def test_fused_gradient_step_matches_autograd() -> None:
+    m = AutoregressiveIK.for_robot(Panda(), reach=0.9)
+    m.set_target([0.3, -0.2, 0.5])
+    x = m.sample(16, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():  # stale gradients must be overwritten, not accumulated
+        for p in m.parameters():
+            p.grad = torch.full_like(p, 7.0)
+    loss = m.nll_backward_(x)
+    fused = [p.grad.clone() for p in m.parameters()]
+    m.zero_grad(set_to_none=True)
+    want = -m.log_prob(x).mean()
+    want.backward()
+    torch.testing.assert_close(loss, want.detach(), rtol=1e-5, atol=1e-4)
+    for a, p in zip(fused, m.parameters(), strict=True):
+        assert float((a - p.grad).norm() / p.grad.norm()) < 1e-4
+    # off the fast path (torch implementation) the same contract holds
+    m.native = False
+    torch.testing.assert_close(m.nll_backward_(x), want.detach(), rtol=1e-5, atol=1e-4)
+    for a, p in zip(fused, m.parameters(), strict=True):
+        assert float((a - p.grad).norm() / p.grad.norm()) < 1e-4
+    with pytest.raises(mace.InputError, match="x"):
+        m.nll_backward_(torch.zeros(3, 2))
+
+
+def test_tune_uses_the_fused_step_with_the_same_result() -> None:
+    scene = scenes.open_box()
+    task = ReachTask.from_scene(scene)
+    prior = AutoregressiveIK.for_robot(scene.robot, hidden=32, layers=2)
+    prior.set_target(scene.target)
+    kw = dict(steps=6, samples=256, resample_every=3, quantile=1 / 16, lr=1e-3, progress=False)
+    calls = []
+
+    class Counting(AutoregressiveIK):
+        def nll_backward_(self, x, target=None):  # type: ignore[override]
+            calls.append(len(x))
+            return super().nll_backward_(x, target)
+
+    counted = Counting.for_robot(scene.robot, hidden=32, layers=2)
+    counted.load_state_dict(prior.state_dict())
+    a = mace.tune(counted, task, **kw, seed=3)
+    assert calls == [8] * 6  # ⌊256/2 · 1/16⌋ elites per step
+    plain = AutoregressiveIK.for_robot(scene.robot, hidden=32, layers=2)
+    plain.load_state_dict(prior.state_dict())
+    plain.nll_backward_ = None  # type: ignore[assignment,method-assign]  # the generic path
+    b = mace.tune(plain, task, **kw, seed=3)
+    np.testing.assert_allclose(a.history.loss, b.history.loss, rtol=1e-4, atol=1e-4)
+    for pa, pb in zip(a.model.parameters(), b.model.parameters(), strict=True):
+        torch.testing.assert_close(pa, pb, rtol=1e-4, atol=1e-5)

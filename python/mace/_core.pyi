@@ -14,6 +14,7 @@ __all__ = [
     "_panic_for_tests",
     "ar_mixture_backward",
     "ar_mixture_log_prob",
+    "ar_mixture_log_prob_grad",
     "ar_mixture_log_prob_tape",
     "ar_mixture_sample",
     "chamfer_k",
@@ -136,6 +137,14 @@ _ArModel = tuple[list[_F32], list[_F32], _F32, float, int]
 
 def ar_mixture_sample(model: _ArModel, cond: _F32, pick: _F32, eps: _F32) -> _F32: ...
 def ar_mixture_log_prob(model: _ArModel, cond: _F32, u: _F32) -> _F32: ...
+def ar_mixture_log_prob_grad(
+    model: _ArModel,
+    cond: _F32,
+    u: _F32,
+    g: _F32,
+    grad_weights: list[_F32],
+    grad_biases: list[_F32],
+) -> _F32: ...
 def ar_mixture_log_prob_tape(
     model: _ArModel, cond: _F32, u: _F32
 ) -> tuple[_F32, ArMixtureTape]: ...

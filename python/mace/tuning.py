@@ -79,6 +79,12 @@ class Model(Protocol):
     ``tunable_parameters()`` returns the leaf tensors (``requires_grad=True``) that Adam
     updates; everything else stays frozen. The parameters' device is where tuning runs.
 
+    Optional: ``nll_backward_(x)``, a fused gradient step for ``method="mace"`` — set the
+    ``.grad`` of every tunable parameter to the gradient of ``−mean log_prob(x)``
+    (overwriting it) and return that loss. When the model has it, :func:`tune` calls it
+    instead of ``log_prob`` + ``backward`` (:class:`mace.models.AutoregressiveIK` does it in
+    one Rust call).
+
     The model must survive :func:`copy.deepcopy`: :func:`tune` tunes a copy.
     """
 
@@ -602,6 +608,10 @@ class _Loop:
             disable=not self.progress,
             dynamic_ncols=True,
         )
+        # the model's optional fused gradient step (see the Model protocol)
+        fused = getattr(self.model, "nll_backward_", None) if self.method == "mace" else None
+        if not callable(fused):
+            fused = None
         t0 = perf()
         draw_threads = torch.get_num_threads()
         try:
@@ -651,20 +661,24 @@ class _Loop:
                         top = torch.topk(sb, self.n_elite)
                         chosen = idx[top.indices] if self.method == "mace" else idx
                         xb = x[chosen]
-                        ta = perf()
-                        lp = self.model.log_prob(xb)
-                        tb = perf()
-                        _check_log_prob(lp, len(chosen), "model.log_prob")
-                        if self.method == "mace":
-                            loss = -lp.mean()
-                        else:  # "is": self-normalised importance weights, in log space
-                            log_w = lp_ref[idx] - lp.detach().to(torch.float64)
-                            w = torch.softmax(log_w, dim=0).nan_to_num_(0.0) * self.batch
-                            loss = -(w.to(lp.dtype) * lp).mean()
-                        tc = perf()
                         assert opt is not None
-                        opt.zero_grad(set_to_none=True)
-                        loss.backward()
+                        ta = perf()
+                        if fused is not None:  # the model's own −mean log p and gradient
+                            loss = fused(xb)
+                            tb = tc = perf()
+                        else:
+                            lp = self.model.log_prob(xb)
+                            tb = perf()
+                            _check_log_prob(lp, len(chosen), "model.log_prob")
+                            if self.method == "mace":
+                                loss = -lp.mean()
+                            else:  # "is": self-normalised importance weights, in log space
+                                log_w = lp_ref[idx] - lp.detach().to(torch.float64)
+                                w = torch.softmax(log_w, dim=0).nan_to_num_(0.0) * self.batch
+                                loss = -(w.to(lp.dtype) * lp).mean()
+                            tc = perf()
+                            opt.zero_grad(set_to_none=True)
+                            loss.backward()
                         opt.step()
                         self.t_log_prob += tb - ta
                         self.t_optimizer += perf() - tc

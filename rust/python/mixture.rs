@@ -165,6 +165,60 @@ fn mut_slices<'a>(a: &'a mut [PyReadwriteArray3<'_, f32>]) -> PyResult<Vec<&'a m
         .collect()
 }
 
+/// `g` as a slice of `n` entries and the gradient arrays as slices, after checking that
+/// they have the shapes of the model's weights and biases.
+fn grad_args<'a, 'py>(
+    model: &Model<'py>,
+    g: &'a PyReadonlyArray1<'py, f32>,
+    n: usize,
+    grad_weights: &'a mut [PyReadwriteArray3<'py, f32>],
+    grad_biases: &'a mut [PyReadwriteArray3<'py, f32>],
+) -> PyResult<GradArgs<'a>> {
+    let gs = g
+        .as_slice()
+        .map_err(|_| InputError::new_err("g: must be C-contiguous"))?;
+    if gs.len() != n {
+        return Err(InputError::new_err(format!(
+            "g: expected {n} entries, got {}",
+            gs.len()
+        )));
+    }
+    let same = |a: &[PyReadwriteArray3<'py, f32>], w: &[PyReadonlyArray3<'py, f32>]| {
+        a.len() == w.len() && a.iter().zip(w).all(|(x, y)| x.shape() == y.shape())
+    };
+    if !same(grad_weights, &model.0) || !same(grad_biases, &model.1) {
+        return Err(InputError::new_err(
+            "grad_weights: expected arrays of the shapes of the weights and biases",
+        ));
+    }
+    Ok((gs, mut_slices(grad_weights)?, mut_slices(grad_biases)?))
+}
+
+/// `(g, weight gradients, bias gradients)` as the kernels take them.
+type GradArgs<'a> = (&'a [f32], Vec<&'a mut [f32]>, Vec<&'a mut [f32]>);
+
+/// The log-likelihood as `ar_mixture_log_prob`, returned, and the gradient of
+/// `Σ_r g_r · lp_r` with respect to every weight and bias, written into `grad_weights[k]` /
+/// `grad_biases[k]` (float32 arrays of the weights' shapes, every entry overwritten): the
+/// forward and backward passes in one call.
+#[pyfunction]
+fn ar_mixture_log_prob_grad<'py>(
+    py: Python<'py>,
+    model: Model<'py>,
+    cond: PyReadonlyArrayDyn<'py, f32>,
+    u: PyReadonlyArray2<'py, f32>,
+    g: PyReadonlyArray1<'py, f32>,
+    mut grad_weights: Vec<PyReadwriteArray3<'py, f32>>,
+    mut grad_biases: Vec<PyReadwriteArray3<'py, f32>>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let n = u.shape()[0];
+    let (m, c) = model.view(&cond, n)?;
+    let us = rows2("u", &u, m.dof())?;
+    let (gs, gw, gb) = grad_args(&model, &g, n, &mut grad_weights, &mut grad_biases)?;
+    let lp = detached(py, || m.log_prob_backward(c, us, gs, gw, gb))?.map_err(input_error)?;
+    Ok(Array1::from_vec(lp).into_pyarray(py))
+}
+
 /// The activations `ar_mixture_log_prob_tape` keeps for `ar_mixture_backward`.
 #[pyclass(module = "mace._core", frozen)]
 pub struct ArMixtureTape {
@@ -207,31 +261,14 @@ fn ar_mixture_backward<'py>(
     let n = u.shape()[0];
     let m = model.core(tape.tape.cond_dim())?;
     let us = rows2("u", &u, m.dof())?;
-    let gs = g
-        .as_slice()
-        .map_err(|_| InputError::new_err("g: must be C-contiguous"))?;
-    if gs.len() != n {
-        return Err(InputError::new_err(format!(
-            "g: expected {n} entries, got {}",
-            gs.len()
-        )));
-    }
-    let same = |a: &[PyReadwriteArray3<'py, f32>], w: &[PyReadonlyArray3<'py, f32>]| {
-        a.len() == w.len() && a.iter().zip(w).all(|(x, y)| x.shape() == y.shape())
-    };
-    if !same(&grad_weights, &model.0) || !same(&grad_biases, &model.1) {
-        return Err(InputError::new_err(
-            "grad_weights: expected arrays of the shapes of the weights and biases",
-        ));
-    }
-    let gw = mut_slices(&mut grad_weights)?;
-    let gb = mut_slices(&mut grad_biases)?;
+    let (gs, gw, gb) = grad_args(&model, &g, n, &mut grad_weights, &mut grad_biases)?;
     detached(py, || m.backward_tape(&tape.tape, us, gs, gw, gb))?.map_err(input_error)
 }
 
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(ar_mixture_sample, m)?)?;
     m.add_function(wrap_pyfunction!(ar_mixture_log_prob, m)?)?;
+    m.add_function(wrap_pyfunction!(ar_mixture_log_prob_grad, m)?)?;
     m.add_class::<ArMixtureTape>()?;
     m.add_function(wrap_pyfunction!(ar_mixture_log_prob_tape, m)?)?;
     m.add_function(wrap_pyfunction!(ar_mixture_backward, m)?)?;

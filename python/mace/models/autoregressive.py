@@ -334,6 +334,42 @@ class AutoregressiveIK(nn.Module):
         comp = logw - 0.5 * z * z - torch.log(std) - _HALF_LOG_2PI
         return torch.logsumexp(comp, dim=2).sum(dim=0) + self._log_jacobian()
 
+    def nll_backward_(self, x: Tensor, target: Tensor | None = None) -> Tensor:
+        """``loss = −mean log p(x | target)``: sets the ``.grad`` of every parameter to
+        ∂loss/∂θ (overwritten, not accumulated) and returns ``loss`` (detached, 0-d) — what
+        ``zero_grad()`` then ``loss.backward()`` gives. :func:`mace.tune` calls it for its
+        gradient steps (the optional fused step of the :class:`mace.Model` protocol). On the
+        CPU in float32 it is one Rust call that writes straight into the existing ``.grad``
+        buffers: no autograd graph, and no fresh 4.6 MB of gradient tensors every step for
+        the allocator to fault in; elsewhere torch's autograd does it."""
+        if not isinstance(x, Tensor) or x.ndim != 2 or x.shape[1] != self.dof:
+            shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+            raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
+        params = list(self.parameters())
+        n = x.shape[0]
+        if n == 0 or not self._native_ok() or not all(p.requires_grad for p in params):
+            for p in params:
+                p.grad = None
+            loss = -self.log_prob(x, target).mean()
+            loss.backward()
+            return loss.detach()
+        x = x.detach().to(device=self.lower.device, dtype=torch.float32)
+        u = self._normalise(x).contiguous()
+        cond = self._condition(target, n).contiguous()
+        for p in params:
+            if p.grad is None or p.grad.shape != p.shape or not p.grad.is_contiguous():
+                p.grad = torch.empty_like(p, memory_format=torch.contiguous_format)
+        g = np.full(n, -1.0 / n, dtype=np.float32)
+        lp = _core.ar_mixture_log_prob_grad(
+            self._native_args(),
+            cond.numpy(),
+            u.numpy(),
+            g,
+            [w.grad.numpy() for w in self.mlp.weights],  # type: ignore[union-attr]
+            [b.grad.numpy() for b in self.mlp.biases],  # type: ignore[union-attr]
+        )
+        return -(torch.from_numpy(lp).mean() + self._log_jacobian())
+
     def _native_ok(self) -> bool:
         """Whether the Rust kernels apply: CPU float32 contiguous weights, ``native`` set."""
         if not self.native or self.lower.device.type != "cpu":
