@@ -308,8 +308,9 @@ impl<'a> ArMixture<'a> {
         }
     }
 
-    /// Feature-major input of rows `r0 .. r0 + rows`: the condition, then (`joints` of them)
-    /// the joints `u_0 …` — `(cond_dim + joints) × rows`.
+    /// Feature-major input of rows `r0 .. r0 + rows`: the condition, then `joints` joints
+    /// `u_0 …` of `u` (`n × dof`) — `(cond_dim + joints) × rows`. An empty `u` leaves the
+    /// joints' rows zero (the sampler fills them in as it draws).
     fn input(&self, cond: Cond<'_>, u: &[f32], joints: usize, r0: usize, rows: usize) -> Vec<f32> {
         let (dof, cd) = (self.dof(), self.cond_dim);
         let mut inp = vec![0.0f32; (cd + joints) * rows];
@@ -322,7 +323,8 @@ impl<'a> ArMixture<'a> {
             for (f, v) in c.iter().enumerate() {
                 inp[f * rows + r] = *v;
             }
-            for i in 0..joints.min(u.len() / dof.max(1)) {
+            let have = if u.is_empty() { 0 } else { joints };
+            for i in 0..have {
                 inp[(cd + i) * rows + r] = u[g * dof + i];
             }
         }
@@ -969,7 +971,14 @@ mod tests {
 
     #[test]
     fn log_prob_matches_an_f64_reference() {
-        let (dof, cd, n) = (4, 3, 300);
+        // fewer rows than joints too (a tuning's 2 elites)
+        for n in [1, 2, 3, 300] {
+            log_prob_case(n);
+        }
+    }
+
+    fn log_prob_case(n: usize) {
+        let (dof, cd) = (4, 3);
         let o = owned(17, dof, cd, &[20, 20, 20], 2);
         let m = o.model();
         let u: Vec<f32> = uniforms(19, n * dof)
@@ -991,7 +1000,7 @@ mod tests {
             let want = o.log_prob_row(&c, &x);
             assert!(
                 (lp[r] as f64 - want).abs() < 1e-3 * want.abs().max(1.0),
-                "row {r}: {} vs {want}",
+                "{n} rows, row {r}: {} vs {want}",
                 lp[r]
             );
         }
@@ -1010,7 +1019,13 @@ mod tests {
 
     #[test]
     fn gradient_matches_finite_differences() {
-        let (dof, cd, n) = (3, 2, 9);
+        gradient_case(9);
+        gradient_case(2); // fewer rows than joints
+    }
+
+    fn gradient_case(n: usize) {
+        let dof = 3;
+        let cd = 2;
         let mut o = owned(29, dof, cd, &[12, 10], 2);
         let u: Vec<f32> = uniforms(31, n * dof)
             .iter()

@@ -221,11 +221,15 @@ def test_rust_sampler_is_reproducible_and_cpu_only() -> None:
     assert m64.sample(5).shape == (5, 4)
 
 
-def test_rust_log_prob_and_gradient_match_torch() -> None:
+@pytest.mark.parametrize("n", [2, 5, 300])
+def test_rust_log_prob_and_gradient_match_torch(n: int, monkeypatch) -> None:
+    from mace.models import autoregressive
+
+    monkeypatch.setattr(autoregressive, "NATIVE_LOG_PROB_MIN_ROWS", 1)  # Rust at every size
     m = AutoregressiveIK.for_robot(Panda(), reach=0.9)
-    x = m.sample(300, torch.rand(300, 3), generator=torch.Generator().manual_seed(2))
-    targets = torch.rand(300, 3)
-    weights = torch.linspace(-1.0, 2.0, 300)
+    x = m.sample(n, torch.rand(n, 3), generator=torch.Generator().manual_seed(2))
+    targets = torch.rand(n, 3)
+    weights = torch.linspace(-1.0, 2.0, n)
 
     def lp_and_grads(mm: AutoregressiveIK, target) -> tuple[Tensor, list[Tensor]]:
         mm.zero_grad(set_to_none=True)
@@ -282,10 +286,11 @@ def test_rust_kernels_reject_bad_arrays() -> None:
         _core.ar_mixture_log_prob(model, cond, pick.astype(np.float64))
 
 
-def test_fused_gradient_step_matches_autograd() -> None:
+@pytest.mark.parametrize("n", [1, 2, 16])  # the wall's 2 elites, the box's 16
+def test_fused_gradient_step_matches_autograd(n: int) -> None:
     m = AutoregressiveIK.for_robot(Panda(), reach=0.9)
     m.set_target([0.3, -0.2, 0.5])
-    x = m.sample(16, generator=torch.Generator().manual_seed(4))
+    x = m.sample(n, generator=torch.Generator().manual_seed(4))
     with torch.no_grad():  # stale gradients must be overwritten, not accumulated
         for p in m.parameters():
             p.grad = torch.full_like(p, 7.0)
