@@ -287,7 +287,10 @@ def test_rust_kernels_reject_bad_arrays() -> None:
 
 
 @pytest.mark.parametrize("n", [1, 2, 16])  # the wall's 2 elites, the box's 16
-def test_fused_gradient_step_matches_autograd(n: int) -> None:
+def test_fused_gradient_step_matches_autograd(n: int, monkeypatch) -> None:
+    from mace.models import autoregressive
+
+    monkeypatch.setattr(autoregressive, "NATIVE_FUSED_MIN_ROWS", 1)  # Rust at every size
     m = AutoregressiveIK.for_robot(Panda(), reach=0.9)
     m.set_target([0.3, -0.2, 0.5])
     x = m.sample(n, generator=torch.Generator().manual_seed(4))

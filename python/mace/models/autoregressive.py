@@ -64,6 +64,13 @@ WEIGHTS_FORMAT = "mace-autoregressive-ik/1"
 #: ``benches/ik_sampler.py`` (16 rows, the box tuning's elites: about equal).
 NATIVE_LOG_PROB_MIN_ROWS = 64
 
+#: :meth:`AutoregressiveIK.nll_backward_` runs in Rust for at least this many rows; below,
+#: torch's autograd was faster inside a tuning (window schedule, 2 elites a step: 5.9 s
+#: against 7.2-7.8 s for the whole tuning; the gemm kernels pack each 200 × 200 weight for a
+#: product with 2 columns), above it the Rust step wins (box, 16 elites: 7.2-8.2 s
+#: against 8.1-8.8 s).
+NATIVE_FUSED_MIN_ROWS = 8
+
 
 class StackedMLP(nn.Module):
     """``J`` MLPs of the same shape evaluated together: net ``j`` takes ``inputs[j]`` inputs
@@ -347,7 +354,8 @@ class AutoregressiveIK(nn.Module):
             raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
         params = list(self.parameters())
         n = x.shape[0]
-        if n == 0 or not self._native_ok() or not all(p.requires_grad for p in params):
+        native = n >= NATIVE_FUSED_MIN_ROWS and self._native_ok()
+        if not native or not all(p.requires_grad for p in params):
             for p in params:
                 p.grad = None
             loss = -self.log_prob(x, target).mean()
