@@ -27,10 +27,9 @@ const HALF_LOG_2PI: f32 = 0.918_938_5;
 /// `nets` MLPs of one shape with stacked weights: layer `k` has weights
 /// `(nets, sizes[k], sizes[k + 1])` and biases `(nets, sizes[k + 1])`, row-major (torch's
 /// `(J, fan_in, fan_out)` / `(J, 1, fan_out)` tensors, borrowed). Net `j` reads only the
-/// first `inputs[j]` rows of its first layer.
+/// first `cond_dim + j` rows of its first layer.
 pub struct ArMixture<'a> {
     sizes: Vec<usize>,
-    inputs: Vec<usize>,
     weights: Vec<&'a [f32]>,
     biases: Vec<&'a [f32]>,
     cond_dim: usize,
@@ -136,7 +135,6 @@ impl<'a> ArMixture<'a> {
             return Err(InputError::new("min_std", "must be positive and finite"));
         }
         Ok(Self {
-            inputs: (0..dof).map(|j| cond_dim + j).collect(),
             sizes,
             weights,
             biases,
@@ -162,7 +160,7 @@ impl<'a> ArMixture<'a> {
 
     fn fan_in(&self, j: usize, k: usize) -> usize {
         if k == 0 {
-            self.inputs[j]
+            self.cond_dim + j
         } else {
             self.sizes[k]
         }
@@ -216,7 +214,7 @@ impl<'a> ArMixture<'a> {
         }
     }
 
-    /// Net `j` on the feature-major input `x` (`≥ inputs[j]` rows of `cols`); returns the
+    /// Net `j` on the feature-major input `x` (`≥ cond_dim + j` rows of `cols`); returns the
     /// `3K × cols` outputs, in `bufs[0]` or `bufs[1]` (each `≥ max width × cols`).
     fn forward<'s>(
         &self,
@@ -264,6 +262,18 @@ impl<'a> ArMixture<'a> {
         }
     }
 
+    /// Joint `j`'s log-density of rows `r0 .. r0 + rows` of `u`, from its net's raw outputs
+    /// `out` (`3K × rows`, feature-major).
+    fn log_densities(&self, j: usize, out: &[f32], u: &[f32], r0: usize, rows: usize) -> Vec<f32> {
+        let mut st = Stats::new(self.components);
+        (0..rows)
+            .map(|r| {
+                self.mixture(j, out, rows, r, &mut st);
+                st.log_density(u[(r0 + r) * self.dof() + j])
+            })
+            .collect()
+    }
+
     /// Draws `u (n × dof)` given the uniforms `pick` and normals `eps` (both `n × dof`).
     pub fn sample(&self, cond: Cond<'_>, pick: &[f32], eps: &[f32], u: &mut [f32]) -> Result<()> {
         let dof = self.dof();
@@ -309,9 +319,16 @@ impl<'a> ArMixture<'a> {
     }
 
     /// Feature-major input of rows `r0 .. r0 + rows`: the condition, then `joints` joints
-    /// `u_0 …` of `u` (`n × dof`) — `(cond_dim + joints) × rows`. An empty `u` leaves the
-    /// joints' rows zero (the sampler fills them in as it draws).
-    fn input(&self, cond: Cond<'_>, u: &[f32], joints: usize, r0: usize, rows: usize) -> Vec<f32> {
+    /// `u_0 …` of `u` (`n × dof`) — `(cond_dim + joints) × rows`. Without `u` the joints'
+    /// rows are left zero (the sampler fills them in as it draws).
+    fn input(
+        &self,
+        cond: Cond<'_>,
+        u: Option<&[f32]>,
+        joints: usize,
+        r0: usize,
+        rows: usize,
+    ) -> Vec<f32> {
         let (dof, cd) = (self.dof(), self.cond_dim);
         let mut inp = vec![0.0f32; (cd + joints) * rows];
         for r in 0..rows {
@@ -323,9 +340,10 @@ impl<'a> ArMixture<'a> {
             for (f, v) in c.iter().enumerate() {
                 inp[f * rows + r] = *v;
             }
-            let have = if u.is_empty() { 0 } else { joints };
-            for i in 0..have {
-                inp[(cd + i) * rows + r] = u[g * dof + i];
+            if let Some(u) = u {
+                for i in 0..joints {
+                    inp[(cd + i) * rows + r] = u[g * dof + i];
+                }
             }
         }
         inp
@@ -343,7 +361,7 @@ impl<'a> ArMixture<'a> {
         let (dof, cd, kk) = (self.dof(), self.cond_dim, self.components);
         let rows = u.len() / dof;
         // the joints' rows are filled in as they are drawn
-        let mut inp = self.input(cond, &[], dof, row0, rows);
+        let mut inp = self.input(cond, None, dof, row0, rows);
         let width = self.max_width();
         let mut bufs = [vec![0.0f32; rows * width], vec![0.0f32; rows * width]];
         let mut st = Stats::new(kk);
@@ -385,17 +403,11 @@ impl<'a> ArMixture<'a> {
                 let (c, j) = (t / dof, t % dof);
                 let r0 = c * ROW_CHUNK;
                 let rows = ROW_CHUNK.min(n - r0);
-                let inp = self.input(cond, u, j, r0, rows);
+                let inp = self.input(cond, Some(u), j, r0, rows);
                 let width = self.max_width();
                 let mut bufs = [vec![0.0f32; rows * width], vec![0.0f32; rows * width]];
                 let out = self.forward(j, &inp, rows, &mut bufs);
-                let mut st = Stats::new(self.components);
-                (0..rows)
-                    .map(|r| {
-                        self.mixture(j, out, rows, r, &mut st);
-                        st.log_density(u[(r0 + r) * dof + j])
-                    })
-                    .collect()
+                self.log_densities(j, out, u, r0, rows)
             })
             .collect();
         lp.fill(0.0);
@@ -518,8 +530,8 @@ impl<'a> ArMixture<'a> {
     /// Net `j`'s forward pass on all `n` rows, keeping its input and every layer's output;
     /// returns them and its per-row log-density.
     fn net_forward(&self, j: usize, cond: Cond<'_>, u: &[f32], n: usize) -> (NetTape, Vec<f32>) {
-        let (dof, layers) = (self.dof(), self.layers());
-        let inp = self.input(cond, u, j, 0, n);
+        let layers = self.layers();
+        let inp = self.input(cond, Some(u), j, 0, n);
         let mut acts: Vec<Vec<f32>> = Vec::with_capacity(layers);
         for k in 0..layers {
             let mut out = vec![0.0f32; self.sizes[k + 1] * n];
@@ -529,14 +541,7 @@ impl<'a> ArMixture<'a> {
             }
             acts.push(out);
         }
-        let out = &acts[layers - 1];
-        let mut st = Stats::new(self.components);
-        let lp = (0..n)
-            .map(|r| {
-                self.mixture(j, out, n, r, &mut st);
-                st.log_density(u[r * dof + j])
-            })
-            .collect();
+        let lp = self.log_densities(j, &acts[layers - 1], u, 0, n);
         (NetTape { inp, acts }, lp)
     }
 
@@ -550,7 +555,7 @@ impl<'a> ArMixture<'a> {
     ) {
         let (n, dof, layers, no) = (g.len(), self.dof(), self.layers(), self.outputs());
         if let Some(first) = gw.first_mut() {
-            let used = self.inputs[j] * self.sizes[1];
+            let used = self.fan_in(j, 0) * self.sizes[1];
             first[used..].fill(0.0);
         }
         if n == 0 {

@@ -1,8 +1,8 @@
 //! Bindings of the grasping simulator's finger contacts (`finger_contacts`,
 //! `finger_contacts_mesh`).
 
-use super::scoring::{cloud_shape, floats, slice, Floats};
-use super::{detached, input_error, InputError};
+use super::scoring::{cloud_shape, floats, Floats};
+use super::{detached, input_error, slice, InputError};
 use crate::contacts::{self, ContactMesh, Contacts};
 use crate::real::Real;
 use numpy::ndarray::{Array1, Array2, Array3};

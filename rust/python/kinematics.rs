@@ -2,7 +2,7 @@
 //! `fit_capsules`, `hull_vertices`). The Python wrappers (`mace.robots`, `mace.scoring`) hand in float64
 //! C-contiguous arrays of the right shapes; everything is re-checked here.
 
-use super::{detached, input_error, InputError};
+use super::{detached, input_error, internal, rows, slice, InputError};
 use crate::arm::{Checker, LinkCapsule, LinkHull, Scene, Verdict};
 use crate::geometry::{fit_capsules as core_fit_capsules, Capsule, Obb};
 use crate::hull::{hull_vertices as core_hull_vertices, Hull};
@@ -10,33 +10,10 @@ use crate::kinematics::{Chain, JointKind, LinkSpec, Source};
 use nalgebra::Vector3;
 use numpy::ndarray::{Array2, Array4};
 use numpy::{
-    Element, IntoPyArray, PyArray1, PyArray2, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
+    IntoPyArray, PyArray1, PyArray2, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
-
-fn slice<'a, T: Element>(arg: &'static str, a: &'a PyReadonlyArray1<'_, T>) -> PyResult<&'a [T]> {
-    a.as_slice()
-        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
-}
-
-fn rows<'a, T: Element>(
-    arg: &'static str,
-    a: &'a PyReadonlyArray2<'_, T>,
-    n: Option<usize>,
-    cols: usize,
-) -> PyResult<&'a [T]> {
-    let shape = a.shape();
-    if shape[1] != cols || n.is_some_and(|n| shape[0] != n) {
-        let want = n.map_or("N".to_string(), |n| n.to_string());
-        return Err(InputError::new_err(format!(
-            "{arg}: expected shape ({want}, {cols}), got {shape:?}"
-        )));
-    }
-    a.as_slice()
-        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
-}
 
 fn len_is(arg: &'static str, got: usize, want: usize) -> PyResult<()> {
     if got != want {
@@ -45,10 +22,6 @@ fn len_is(arg: &'static str, got: usize, want: usize) -> PyResult<()> {
         )));
     }
     Ok(())
-}
-
-fn internal(e: impl std::fmt::Display) -> PyErr {
-    PyRuntimeError::new_err(format!("internal error: {e}"))
 }
 
 /// A kinematic tree for batched forward kinematics (built by `mace.robots`).

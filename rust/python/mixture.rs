@@ -3,24 +3,22 @@
 //! borrowed zero-copy from the model's float32 parameters (numpy views of the torch
 //! tensors) on every call.
 
-use super::{detached, input_error, InputError};
+use super::{detached, input_error, internal, rows, slice, InputError};
 use crate::mixture::{ArMixture, Cond, Tape};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyReadonlyArrayDyn, PyReadwriteArray3, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
-
-fn contiguous<'a>(a: Option<&'a [f32]>, what: &str) -> PyResult<&'a [f32]> {
-    a.ok_or_else(|| InputError::new_err(format!("{what}: must be C-contiguous")))
-}
 
 fn slices<'a>(arrays: &'a [PyReadonlyArray3<'_, f32>], what: &str) -> PyResult<Vec<&'a [f32]>> {
     arrays
         .iter()
-        .map(|a| contiguous(a.as_slice().ok(), what))
+        .map(|a| {
+            a.as_slice()
+                .map_err(|_| InputError::new_err(format!("{what}: must be C-contiguous")))
+        })
         .collect()
 }
 
@@ -75,7 +73,7 @@ impl Model<'_> {
             cond_dim,
             self.4,
             self.3,
-            contiguous(self.2.as_slice().ok(), "min_std")?,
+            slice("min_std", &self.2)?,
         )
         .map_err(input_error)
     }
@@ -94,21 +92,6 @@ fn cond_of<'a>(cond: &'a PyReadonlyArrayDyn<'_, f32>, n: usize) -> PyResult<(Con
     }
 }
 
-fn rows2<'a>(arg: &str, a: &'a PyReadonlyArray2<'_, f32>, dof: usize) -> PyResult<&'a [f32]> {
-    if a.shape()[1] != dof {
-        return Err(InputError::new_err(format!(
-            "{arg}: expected shape (n, {dof}), got {:?}",
-            a.shape()
-        )));
-    }
-    a.as_slice()
-        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
-}
-
-fn internal(e: impl std::fmt::Display) -> PyErr {
-    PyRuntimeError::new_err(format!("internal error: {e}"))
-}
-
 /// Normalised joints `u (n, dof)` drawn from the autoregressive mixture `model`,
 /// conditioned on `cond` (`(cond_dim,)` for all rows or `(n, cond_dim)`), with the uniforms
 /// `pick` and normals `eps` (`(n, dof)` each).
@@ -123,10 +106,10 @@ fn ar_mixture_sample<'py>(
     let n = pick.shape()[0];
     let (m, c) = model.view(&cond, n)?;
     let dof = m.dof();
-    let (p, e) = (rows2("pick", &pick, dof)?, rows2("eps", &eps, dof)?);
-    if eps.shape()[0] != n {
-        return Err(InputError::new_err("eps: must have as many rows as pick"));
-    }
+    let (p, e) = (
+        rows("pick", &pick, None, dof)?,
+        rows("eps", &eps, Some(n), dof)?,
+    );
     let u = detached(py, || {
         let mut u = vec![0.0f32; n * dof];
         m.sample(c, p, e, &mut u).map(|_| u)
@@ -147,7 +130,7 @@ fn ar_mixture_log_prob<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f32>>> {
     let n = u.shape()[0];
     let (m, c) = model.view(&cond, n)?;
-    let us = rows2("u", &u, m.dof())?;
+    let us = rows("u", &u, None, m.dof())?;
     let lp = detached(py, || {
         let mut lp = vec![0.0f32; n];
         m.log_prob(c, us, &mut lp).map(|_| lp)
@@ -174,9 +157,7 @@ fn grad_args<'a, 'py>(
     grad_weights: &'a mut [PyReadwriteArray3<'py, f32>],
     grad_biases: &'a mut [PyReadwriteArray3<'py, f32>],
 ) -> PyResult<GradArgs<'a>> {
-    let gs = g
-        .as_slice()
-        .map_err(|_| InputError::new_err("g: must be C-contiguous"))?;
+    let gs = slice("g", g)?;
     if gs.len() != n {
         return Err(InputError::new_err(format!(
             "g: expected {n} entries, got {}",
@@ -213,7 +194,7 @@ fn ar_mixture_log_prob_grad<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f32>>> {
     let n = u.shape()[0];
     let (m, c) = model.view(&cond, n)?;
-    let us = rows2("u", &u, m.dof())?;
+    let us = rows("u", &u, None, m.dof())?;
     let (gs, gw, gb) = grad_args(&model, &g, n, &mut grad_weights, &mut grad_biases)?;
     let lp = detached(py, || m.log_prob_backward(c, us, gs, gw, gb))?.map_err(input_error)?;
     Ok(Array1::from_vec(lp).into_pyarray(py))
@@ -236,7 +217,7 @@ fn ar_mixture_log_prob_tape<'py>(
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, ArMixtureTape)> {
     let n = u.shape()[0];
     let (m, c) = model.view(&cond, n)?;
-    let us = rows2("u", &u, m.dof())?;
+    let us = rows("u", &u, None, m.dof())?;
     let (lp, tape) = detached(py, || m.forward_tape(c, us))?.map_err(input_error)?;
     Ok((
         Array1::from_vec(lp).into_pyarray(py),
@@ -260,7 +241,7 @@ fn ar_mixture_backward<'py>(
 ) -> PyResult<()> {
     let n = u.shape()[0];
     let m = model.core(tape.tape.cond_dim())?;
-    let us = rows2("u", &u, m.dof())?;
+    let us = rows("u", &u, None, m.dof())?;
     let (gs, gw, gb) = grad_args(&model, &g, n, &mut grad_weights, &mut grad_biases)?;
     detached(py, || m.backward_tape(&tape.tape, us, gs, gw, gb))?.map_err(input_error)
 }

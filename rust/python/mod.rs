@@ -6,6 +6,8 @@
 //! has its own submodule with a `register` function.
 
 use crate::error::InputError as CoreInputError;
+use numpy::ndarray::Dimension;
+use numpy::{Element, PyReadonlyArray, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -25,6 +27,38 @@ create_exception!(
 
 pub(crate) fn input_error(e: CoreInputError) -> PyErr {
     InputError::new_err(e.to_string())
+}
+
+/// An array's data, or an error naming `arg` when it is not C-contiguous.
+pub(crate) fn slice<'a, T: Element, D: Dimension>(
+    arg: &'static str,
+    a: &'a PyReadonlyArray<'_, T, D>,
+) -> PyResult<&'a [T]> {
+    a.as_slice()
+        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
+}
+
+/// A `(n, cols)` array's data (`n` checked when given), or an error naming `arg`.
+pub(crate) fn rows<'a, T: Element>(
+    arg: &'static str,
+    a: &'a PyReadonlyArray2<'_, T>,
+    n: Option<usize>,
+    cols: usize,
+) -> PyResult<&'a [T]> {
+    let shape = a.shape();
+    if shape[1] != cols || n.is_some_and(|n| shape[0] != n) {
+        let want = n.map_or("N".to_string(), |n| n.to_string());
+        return Err(InputError::new_err(format!(
+            "{arg}: expected shape ({want}, {cols}), got {shape:?}"
+        )));
+    }
+    a.as_slice()
+        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
+}
+
+/// A failure that is mace's fault, not the caller's.
+pub(crate) fn internal(e: impl std::fmt::Display) -> PyErr {
+    PyRuntimeError::new_err(format!("internal error: {e}"))
 }
 
 /// Runs `f` with the GIL released; a panic becomes a RuntimeError.

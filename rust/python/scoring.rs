@@ -1,6 +1,6 @@
 //! Bindings of the point-cloud scorers (`chamfer_k`, `knn`).
 
-use super::{detached, input_error, InputError};
+use super::{detached, input_error, slice, InputError};
 use crate::chamfer::{self, ChamferOptions};
 use crate::knn::{self as core_knn, CloudShape};
 use crate::real::Real;
@@ -46,14 +46,6 @@ pub(super) fn cloud_shape(
             }
         ))),
     }
-}
-
-pub(super) fn slice<'a, T: Element>(
-    arg: &'static str,
-    a: &'a PyReadonlyArrayDyn<'_, T>,
-) -> PyResult<&'a [T]> {
-    a.as_slice()
-        .map_err(|_| InputError::new_err(format!("{arg}: must be C-contiguous")))
 }
 
 fn chamfer_typed<'py, T: Real + Element>(

@@ -320,13 +320,8 @@ class AutoregressiveIK(nn.Module):
 
     def log_prob(self, x: Tensor, target: Tensor | None = None) -> Tensor:
         """Exact ``log p(q | target)`` of configurations ``x`` ``(n, dof)`` → ``(n,)``."""
-        if not isinstance(x, Tensor) or x.ndim != 2 or x.shape[1] != self.dof:
-            shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-            raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
-        x = x.to(device=self.lower.device, dtype=torch.float32)
-        n, d = x.shape
-        u = self._normalise(x)
-        cond = self._condition(target, n)
+        u, cond = self._inputs(x, target)
+        n, d = u.shape
         native = n >= NATIVE_LOG_PROB_MIN_ROWS and self._native_ok()
         if native and not (u.requires_grad or cond.requires_grad):
             params = (*self.mlp.weights, *self.mlp.biases)
@@ -349,11 +344,9 @@ class AutoregressiveIK(nn.Module):
         CPU in float32 it is one Rust call that writes straight into the existing ``.grad``
         buffers: no autograd graph, and no fresh 4.6 MB of gradient tensors every step for
         the allocator to fault in; elsewhere torch's autograd does it."""
-        if not isinstance(x, Tensor) or x.ndim != 2 or x.shape[1] != self.dof:
-            shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-            raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
+        u, cond = self._inputs(x, target)
         params = list(self.parameters())
-        n = x.shape[0]
+        n = u.shape[0]
         native = n >= NATIVE_FUSED_MIN_ROWS and self._native_ok()
         if not native or not all(p.requires_grad for p in params):
             for p in params:
@@ -361,9 +354,7 @@ class AutoregressiveIK(nn.Module):
             loss = -self.log_prob(x, target).mean()
             loss.backward()
             return loss.detach()
-        x = x.detach().to(device=self.lower.device, dtype=torch.float32)
-        u = self._normalise(x).contiguous()
-        cond = self._condition(target, n).contiguous()
+        u, cond = u.detach().contiguous(), cond.detach().contiguous()
         for p in params:
             if p.grad is None or p.grad.shape != p.shape or not p.grad.is_contiguous():
                 p.grad = torch.empty_like(p, memory_format=torch.contiguous_format)
@@ -377,6 +368,15 @@ class AutoregressiveIK(nn.Module):
             [b.grad.numpy() for b in self.mlp.biases],  # type: ignore[union-attr]
         )
         return -(torch.from_numpy(lp).mean() + self._log_jacobian())
+
+    def _inputs(self, x: Tensor, target: Tensor | None) -> tuple[Tensor, Tensor]:
+        """Normalised joints ``u`` and condition ``(n, cond_dim)`` of configurations ``x``
+        ``(n, dof)`` (checked; moved to the model's device in float32)."""
+        if not isinstance(x, Tensor) or x.ndim != 2 or x.shape[1] != self.dof:
+            shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+            raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
+        x = x.to(device=self.lower.device, dtype=torch.float32)
+        return self._normalise(x), self._condition(target, x.shape[0])
 
     def _native_ok(self) -> bool:
         """Whether the Rust kernels apply: CPU float32 contiguous weights, ``native`` set."""
