@@ -1,0 +1,140 @@
+"""Argument checks shared by every public function: one wording, the argument's name first.
+
+Every check raises :class:`mace.InputError` (a :class:`ValueError`) with a message of the form
+``"<name>: expected <what>, got <value>"``, so users (and tests) can rely on the message
+starting with the argument's name. Checks return the value normalised (``int``, ``float``,
+a float64 numpy array), so callers write ``steps = positive_int("steps", steps)``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from mace.errors import InputError
+
+__all__ = [
+    "choice",
+    "fail",
+    "finite_real",
+    "int_at_least",
+    "nonneg_int",
+    "nonneg_real",
+    "positive_int",
+    "positive_real",
+    "real_in",
+    "seed",
+    "vector",
+]
+
+
+def fail(name: str, expected: str, got: Any) -> InputError:
+    """The error ``"<name>: expected <expected>, got <got!r>"`` (to ``raise``)."""
+    return InputError(f"{name}: expected {expected}, got {got!r}")
+
+
+def _is_int(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, numbers.Integral)
+
+
+def int_at_least(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an ``int`` ≥ ``minimum`` (bools are refused)."""
+    if not _is_int(value) or value < minimum:
+        raise fail(name, f"an integer ≥ {minimum}", value)
+    return int(value)
+
+
+def positive_int(name: str, value: Any) -> int:
+    """``value`` as an ``int`` ≥ 1."""
+    return int_at_least(name, value, 1)
+
+
+def nonneg_int(name: str, value: Any) -> int:
+    """``value`` as an ``int`` ≥ 0."""
+    return int_at_least(name, value, 0)
+
+
+def finite_real(name: str, value: Any) -> float:
+    """``value`` as a finite ``float`` (bools and non-numbers are refused)."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Real)
+        or not math.isfinite(float(value))
+    ):
+        raise fail(name, "a finite number", value)
+    return float(value)
+
+
+def positive_real(name: str, value: Any) -> float:
+    """``value`` as a finite ``float`` > 0."""
+    v = _real_or_fail(name, value, "a finite number > 0")
+    if not v > 0:
+        raise fail(name, "a finite number > 0", value)
+    return v
+
+
+def nonneg_real(name: str, value: Any) -> float:
+    """``value`` as a finite ``float`` ≥ 0."""
+    v = _real_or_fail(name, value, "a finite number ≥ 0")
+    if not v >= 0:
+        raise fail(name, "a finite number ≥ 0", value)
+    return v
+
+
+def real_in(
+    name: str,
+    value: Any,
+    lo: float,
+    hi: float,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    """``value`` as a finite ``float`` in the interval ``lo .. hi`` (closed unless told)."""
+    left, right = ("(" if lo_open else "["), (")" if hi_open else "]")
+    what = f"a number in {left}{lo:g}, {hi:g}{right}"
+    v = _real_or_fail(name, value, what)
+    if (v <= lo if lo_open else v < lo) or (v >= hi if hi_open else v > hi):
+        raise fail(name, what, value)
+    return v
+
+
+def _real_or_fail(name: str, value: Any, what: str) -> float:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Real)
+        or not math.isfinite(float(value))
+    ):
+        raise fail(name, what, value)
+    return float(value)
+
+
+def choice(name: str, value: Any, options: Iterable[Any]) -> Any:
+    """``value`` if it is one of ``options``."""
+    opts = tuple(options)
+    if not isinstance(value, (str, int, float, type(None))) or value not in opts:
+        listed = ", ".join(repr(o) for o in opts)
+        raise fail(name, f"one of {listed}", value)
+    return value
+
+
+def seed(name: str, value: Any) -> int:
+    """A seed: an integer in ``[-2**63, 2**64)``."""
+    if not _is_int(value) or not -(2**63) <= value < 2**64:
+        raise fail(name, "an integer seed in [-2**63, 2**64)", value)
+    return int(value)
+
+
+def vector(name: str, value: Any, size: int = 3) -> np.ndarray:
+    """``value`` as a finite float64 array of shape ``(size,)`` (a point, a direction)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise fail(name, f"{size} finite numbers", value) from None
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)):
+        raise fail(name, f"{size} finite numbers", value)
+    return arr
