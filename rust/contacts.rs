@@ -15,8 +15,9 @@
 //!   on the rim) against the triangle mesh, found through parry's BVH.
 
 use crate::error::{InputError, Result};
-use crate::knn::{check_finite, simd_level, CloudShape, Simd};
+use crate::knn::{check_finite, CloudShape};
 use crate::real::Real;
+use crate::simd::{simd_level, Simd};
 use nalgebra::{Point3, Vector3};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;

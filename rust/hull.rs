@@ -20,7 +20,7 @@
 //! meeting within rounding), the answer is "within": the tests are conservative.
 
 use crate::kinematics::Pose;
-use crate::knn::{simd_level, Simd};
+use crate::simd::{simd_level, Simd};
 use nalgebra::{Matrix3, Vector3};
 
 /// Vertices per step of the support scan (they are padded to a multiple of this): four

@@ -16,13 +16,13 @@
 //! const generic for `k ≤ MAX_NETWORK_K`; larger `k` take a selection over one row buffer
 //! (no pruning). The loops are written so LLVM vectorises them; they are compiled three
 //! times (AVX-512, AVX2+FMA, baseline) and the widest the CPU has is picked at run time
-//! (`MACE_SIMD=avx2|none` narrows it).
+//! (by [`crate::simd`]; `MACE_SIMD=avx2|none` narrows it).
 
 use crate::error::{InputError, Result};
 pub use crate::layout::{Layout, LANES};
 use crate::real::{fmax, Real};
+use crate::simd::{simd_level, Simd};
 use rayon::prelude::*;
-use std::sync::OnceLock;
 
 /// Largest `k` served by the register network; larger `k` take the selection path.
 pub const MAX_NETWORK_K: usize = 8;
@@ -311,45 +311,6 @@ fn k_nearest_select<T: Real>(q: &[T; 3], r: &Layout<T>, k: usize, row: &mut Vec<
         row.truncate(k);
     }
     row.sort_unstable_by(cmp);
-}
-
-/// SIMD level the kernels are compiled for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Simd {
-    Avx512,
-    Avx2,
-    Baseline,
-}
-
-/// The widest level this CPU supports (or the `MACE_SIMD` override), detected once.
-pub fn simd_level() -> Simd {
-    static LEVEL: OnceLock<Simd> = OnceLock::new();
-    *LEVEL.get_or_init(|| {
-        let detected = detect_simd();
-        match std::env::var("MACE_SIMD").ok().as_deref() {
-            Some("none") | Some("baseline") => Simd::Baseline,
-            Some("avx2") if detected != Simd::Baseline => Simd::Avx2,
-            _ => detected,
-        }
-    })
-}
-
-fn detect_simd() -> Simd {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if is_x86_feature_detected!("avx512f")
-            && is_x86_feature_detected!("avx512vl")
-            && is_x86_feature_detected!("avx512dq")
-            && is_x86_feature_detected!("avx2")
-            && is_x86_feature_detected!("fma")
-        {
-            return Simd::Avx512;
-        }
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            return Simd::Avx2;
-        }
-    }
-    Simd::Baseline
 }
 
 fn scratch<T: Real>(r: &Layout<T>) -> Vec<T> {
@@ -713,6 +674,7 @@ pub fn knn<T: Real>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simd::detect_simd;
     use crate::testing::cloud;
 
     fn brute_knn(q: &[f64], r: &[f64], k: usize) -> Vec<Vec<usize>> {

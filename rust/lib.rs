@@ -18,6 +18,7 @@ pub mod knn;
 pub mod layout;
 pub mod mixture;
 pub mod real;
+pub mod simd;
 #[doc(hidden)]
 pub mod testing;
 

@@ -13,8 +13,8 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+mod arm;
 mod contacts;
-mod kinematics;
 mod mixture;
 mod scoring;
 
@@ -92,7 +92,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     scoring::register(m)?;
     contacts::register(m)?;
-    kinematics::register(m)?;
+    arm::register(m)?;
     mixture::register(m)?;
     Ok(())
 }

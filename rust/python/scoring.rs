@@ -4,6 +4,7 @@ use super::{detached, input_error, slice, InputError};
 use crate::chamfer::{self, ChamferOptions};
 use crate::knn::{self as core_knn, CloudShape};
 use crate::real::Real;
+use crate::simd::{self, Simd};
 use numpy::ndarray::Array3;
 use numpy::{Element, IntoPyArray, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyRuntimeError;
@@ -160,10 +161,10 @@ fn knn<'py>(
 /// The SIMD level the kernels dispatch to on this CPU ("avx512", "avx2" or "baseline").
 #[pyfunction]
 fn simd_level() -> &'static str {
-    match core_knn::simd_level() {
-        core_knn::Simd::Avx512 => "avx512",
-        core_knn::Simd::Avx2 => "avx2",
-        core_knn::Simd::Baseline => "baseline",
+    match simd::simd_level() {
+        Simd::Avx512 => "avx512",
+        Simd::Avx2 => "avx2",
+        Simd::Baseline => "baseline",
     }
 }
 
