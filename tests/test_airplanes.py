@@ -128,17 +128,22 @@ def test_sample_surface_is_uniform_by_area():
 
 
 @pytest.mark.parametrize(
-    ("call", "arg"),
+    ("call", "arg", "what"),
     [
-        (lambda: airplanes(-1), "n"),
-        (lambda: airplanes(2, points=0), "points"),
-        (lambda: airplanes(2, seed=-3), "seed"),
-        (lambda: airplanes(2.5), "n"),
-        (lambda: rotate_z(np.zeros((2, 4, 3)), np.zeros(3)), "angles"),
+        (lambda: airplanes(-1), "n", "an integer ≥ 0"),
+        (lambda: airplanes(2, points=0), "points", "an integer ≥ 1"),
+        (lambda: airplanes(2, seed=-3), "seed", "an integer ≥ 0"),
+        (lambda: airplanes(2.5), "n", "an integer ≥ 0"),
+        (
+            lambda: rotate_z(np.zeros((2, 4, 3)), np.zeros(3)),
+            "angles",
+            r"one angle per cloud \(2\)",
+        ),
+        (lambda: rotate_z(np.zeros((4, 3)), np.zeros(4)), "clouds", r"shape \(n, N, 3\)"),
     ],
 )
-def test_bad_arguments(call, arg):
-    with pytest.raises(mace.InputError, match=rf"^{arg}: "):
+def test_bad_arguments(call, arg, what):
+    with pytest.raises(mace.InputError, match=rf"^{arg}: expected {what}, got "):
         call()
 
 
@@ -231,8 +236,12 @@ def test_shapenet_clouds_errors(release, tmp_path_factory):
         ShapeNetClouds(root, classes=("spaceship",))
     with pytest.raises(mace.InputError, match="^classes: no folder"):
         ShapeNetClouds(root, classes=("car",))
-    with pytest.raises(mace.InputError, match="^root: "):
+    with pytest.raises(mace.InputError, match="^root: expected a directory, got "):
         ShapeNetClouds(root / "nope")
+    with pytest.raises(mace.InputError, match="^axes: expected one of 'shapenet', None, got 'y"):
+        ShapeNetClouds(root, axes="y-up")
+    with pytest.raises(mace.InputError, match=r"^classes: expected at least one class, got \(\)"):
+        ShapeNetClouds(root, classes=())
     bad = tmp_path_factory.mktemp("bad")
     (bad / "02691156").mkdir()
     (bad / "02691156" / "x.ply").write_bytes(b"not a ply")

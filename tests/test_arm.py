@@ -213,20 +213,28 @@ def test_box_quaternion_is_normalised() -> None:
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "arg"),
+    ("kwargs", "arg", "what"),
     [
-        ({"center": (0, 0), "size": (1, 1, 1)}, "center"),
-        ({"center": (0, 0, math.nan), "size": (1, 1, 1)}, "center"),
-        ({"center": (0, 0, 0), "size": (1, 0, 1)}, "size"),
-        ({"center": (0, 0, 0), "size": (1, -1, 1)}, "size"),
-        ({"center": (0, 0, 0), "size": (1, 1, math.inf)}, "size"),
-        ({"center": (0, 0, 0), "size": (1, 1, 1), "quat_xyzw": (0, 0, 0, 0)}, "quat_xyzw"),
-        ({"center": (0, 0, 0), "size": (1, 1, 1), "quat_xyzw": (0, 0, 1)}, "quat_xyzw"),
-        ({"center": "abc", "size": (1, 1, 1)}, "center"),
+        ({"center": (0, 0), "size": (1, 1, 1)}, "center", "3 finite numbers"),
+        ({"center": (0, 0, math.nan), "size": (1, 1, 1)}, "center", "3 finite numbers"),
+        ({"center": (0, 0, 0), "size": (1, 0, 1)}, "size", "3 edge lengths > 0"),
+        ({"center": (0, 0, 0), "size": (1, -1, 1)}, "size", "3 edge lengths > 0"),
+        ({"center": (0, 0, 0), "size": (1, 1, math.inf)}, "size", "3 finite numbers"),
+        (
+            {"center": (0, 0, 0), "size": (1, 1, 1), "quat_xyzw": (0, 0, 0, 0)},
+            "quat_xyzw",
+            "a non-zero quaternion",
+        ),
+        (
+            {"center": (0, 0, 0), "size": (1, 1, 1), "quat_xyzw": (0, 0, 1)},
+            "quat_xyzw",
+            "4 finite numbers",
+        ),
+        ({"center": "abc", "size": (1, 1, 1)}, "center", "3 finite numbers"),
     ],
 )
-def test_bad_boxes(kwargs: dict, arg: str) -> None:
-    with pytest.raises(mace.InputError, match=arg):
+def test_bad_boxes(kwargs: dict, arg: str, what: str) -> None:
+    with pytest.raises(mace.InputError, match=rf"^{arg}: expected {what}, got "):
         Box(**kwargs)
 
 
@@ -234,41 +242,49 @@ def test_bad_configurations(panda: Panda) -> None:
     chk = ArmChecker(panda)
     bad = [np.zeros((2, 6)), np.zeros((2, 7, 1)), np.array([[math.nan] * 7]), np.full(7, np.inf)]
     for q in bad:
-        with pytest.raises(mace.InputError, match="q"):
+        # shapes are checked in Python, finiteness in the Rust core
+        expected = r"^q: (expected shape \(B, 7\) or \(7,\)|joint values must be finite)"
+        with pytest.raises(mace.InputError, match=expected):
             chk.check(q)
-        with pytest.raises(mace.InputError, match="q"):
+        with pytest.raises(mace.InputError, match=expected):
             panda.fk(q)
-    with pytest.raises(mace.InputError, match="q"):
+    with pytest.raises(mace.InputError, match="^q: expected a real-valued .*, got dtype"):
         chk.check(np.array([["a"] * 7]))
-    with pytest.raises(mace.InputError, match="q"):
+    with pytest.raises(mace.InputError, match="^q: expected finite joint values"):
         panda.within_limits(np.full(7, np.nan))
+    with pytest.raises(mace.InputError, match=r"^q: expected shape \(7,\), got shape \(6,\)"):
+        chk.world_capsules(np.zeros(6))
 
 
 def test_bad_checker_and_robot_arguments(panda: Panda) -> None:
-    with pytest.raises(mace.InputError, match="margin"):
+    with pytest.raises(mace.InputError, match="^margin: expected a finite number ≥ 0"):
         ArmChecker(panda, margin=-0.01)
-    with pytest.raises(mace.InputError, match="margin"):
+    with pytest.raises(mace.InputError, match="^margin: expected a finite number ≥ 0"):
         ArmChecker(panda, margin=math.nan)
-    with pytest.raises(mace.InputError, match="obstacles"):
+    with pytest.raises(mace.InputError, match="^obstacles: expected a Box as item 0"):
         ArmChecker(panda, [((0, 0, 0), (1, 1, 1))])  # type: ignore[list-item]
+    with pytest.raises(mace.InputError, match="^robot: expected a mace.robots robot"):
+        ArmChecker("panda")  # type: ignore[arg-type]
     for geometry in ("mesh", "Hull", None, 3):
-        with pytest.raises(mace.InputError, match="geometry"):
+        with pytest.raises(mace.InputError, match="^geometry: expected one of 'hull', 'capsules'"):
             ArmChecker(panda, geometry=geometry)  # type: ignore[arg-type]
     assert isinstance(mace.InputError("x"), ValueError)
     assert "geometry='capsules'" in repr(ArmChecker(panda, geometry="capsules"))
     assert ReachTask((0, 0, 0.5), [], panda).checker.geometry == "hull"
     assert ReachTask((0, 0, 0.5), [], panda, geometry="capsules").checker.geometry == "capsules"
-    with pytest.raises(mace.InputError, match="geometry"):
+    with pytest.raises(mace.InputError, match="^geometry: expected one of"):
         numerical_ik((0.3, 0, 0.5), [], panda, geometry="spheres", restarts=1)
-    with pytest.raises(mace.InputError, match="base_position"):
+    with pytest.raises(mace.InputError, match="^base_position: expected 3 finite numbers"):
         Panda(base_position=(0, 0))
-    with pytest.raises(mace.InputError, match="base_position"):
+    with pytest.raises(mace.InputError, match="^base_position: expected 3 finite numbers"):
         Panda(base_position=(0, math.nan, 0))
-    with pytest.raises(mace.InputError, match="finger_opening"):
+    with pytest.raises(mace.InputError, match=r"^finger_opening: expected a number in \[0, 0.04\]"):
         Panda(finger_opening=0.1)
-    with pytest.raises(mace.InputError, match="link"):
+    with pytest.raises(mace.InputError, match="^link: expected the name of a link, got 'nope'"):
         panda.link_index("nope")
-    with pytest.raises(mace.InputError, match="target"):
+    with pytest.raises(mace.InputError, match=r"^link: expected .* an index in \[0, 13\)"):
+        panda.link_positions(np.zeros(7), 99)
+    with pytest.raises(mace.InputError, match="^target: expected 3 finite numbers"):
         ReachTask((0, 0), [])
 
 
@@ -350,7 +366,7 @@ def test_scenes_match_the_paper() -> None:
     win = scenes.window()
     assert len(win.obstacles) == 4
     np.testing.assert_allclose(win.target, [0.015, 0, 0.558])
-    box = scenes.open_box()
+    box = scenes.box()
     assert len(box.obstacles) == 5
     t, w_ = 0.0025, 0.2
     np.testing.assert_allclose(box.target, [-0.1, -0.1, t + w_ / 2])

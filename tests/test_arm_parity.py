@@ -151,7 +151,7 @@ def test_box_collisions_match_pybullet_large(bullet: BulletWorld) -> None:
     _collision_parity(bullet, scenes=100, configs=1000)
 
 
-@pytest.mark.parametrize("name", ["wall", "window", "open_box"])
+@pytest.mark.parametrize("name", ["wall", "window", "box"])
 def test_paper_scenes_match_pybullet(name: str) -> None:
     from mace.tasks import scenes
 

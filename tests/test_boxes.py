@@ -104,9 +104,9 @@ def test_box_surface_resamples_the_same_boxes(batch: tuple[np.ndarray, BoxParams
 
 @pytest.mark.parametrize("bad", [-1, 1.5, True, "3"])
 def test_bad_counts(bad: object) -> None:
-    with pytest.raises(InputError, match="n must"):
+    with pytest.raises(InputError, match="^n: expected an integer ≥ 0, got "):
         boxes(bad)  # type: ignore[arg-type]
-    with pytest.raises(InputError, match="points must"):
+    with pytest.raises(InputError, match="^points: expected an integer ≥ 1, got 0"):
         boxes(2, points=0)
 
 
@@ -150,7 +150,7 @@ def test_plane_normalises() -> None:
     assert plane.offset == pytest.approx(0.5)
     pts = np.array([[0, 0, 0.4], [0, 0, 0.6]], dtype=np.float32)
     np.testing.assert_array_equal(plane.keep(pts), [False, True])
-    with pytest.raises(InputError):
+    with pytest.raises(InputError, match="^normal: expected a non-zero vector"):
         Plane(normal=np.zeros(3), offset=0.0)
 
 
@@ -158,9 +158,13 @@ def test_random_cut_bad_input() -> None:
     cloud = boxes(1, 100, seed=0)[0]
     bad = cloud.copy()
     bad[3, 1] = np.nan
-    with pytest.raises(InputError, match="NaN"):
+    with pytest.raises(InputError, match="^cloud: contains NaN or inf"):
         random_cut(bad)
-    with pytest.raises(InputError, match="shape"):
+    with pytest.raises(InputError, match=r"^cloud: expected shape \(N, 3\) with N ≥ 5, got shape"):
         random_cut(cloud[:, :2])
-    with pytest.raises(InputError, match="shape"):
+    with pytest.raises(InputError, match=r"^cloud: expected shape \(N, 3\) with N ≥ 5, got shape"):
         random_cut(np.zeros((0, 3), dtype=np.float32))
+    with pytest.raises(InputError, match=r"^min_fraction: expected a number in \(0, 1\)"):
+        random_cut(cloud, min_fraction=0.0)
+    with pytest.raises(InputError, match=r"^max_fraction: expected a number in \[min_fraction"):
+        random_cut(cloud, min_fraction=0.6, max_fraction=0.5)

@@ -130,17 +130,25 @@ BAD = [
     (lambda s: finger_contacts(s, [[1.0, 0.0, 0.0], [0, 0, 0]], 0.1), "directions", "finger 1"),
     (lambda s: finger_contacts(s, [[np.nan, 0.0, 1.0]], 0.1), "directions", "finite"),
     (lambda s: finger_contacts(s, [[np.inf, 0.0, 1.0]], 0.1), "directions", "finite"),
-    (lambda s: finger_contacts(s, [1.0, 0.0, 0.0], 0.1), "directions", "shape"),
-    (lambda s: finger_contacts(s, np.ones((2, 4)), 0.1), "directions", "shape"),
+    (lambda s: finger_contacts(s, [1.0, 0.0, 0.0], 0.1), "directions", r"expected shape \(F, 3\)"),
+    (lambda s: finger_contacts(s, np.ones((2, 4)), 0.1), "directions", r"expected shape \(F, 3\)"),
     (lambda s: finger_contacts(s, np.ones((0, 3)), 0.1), "directions", "at least one"),
-    (lambda s: finger_contacts(s, DEFAULT_FINGERS, -0.1), "radius", "> 0"),
-    (lambda s: finger_contacts(s, DEFAULT_FINGERS, 0.0), "radius", "> 0"),
-    (lambda s: finger_contacts(s, DEFAULT_FINGERS, np.nan), "radius", "> 0"),
-    (lambda s: finger_contacts(s, DEFAULT_FINGERS, "wide"), "radius", "number"),
-    (lambda s: finger_contacts(s[..., :2], DEFAULT_FINGERS, 0.1), "samples", "last dimension"),
-    (lambda s: finger_contacts(s[0, :, 0], DEFAULT_FINGERS, 0.1), "samples", "shape"),
+    (lambda s: finger_contacts(s, DEFAULT_FINGERS, -0.1), "radius", "expected a finite number > 0"),
+    (lambda s: finger_contacts(s, DEFAULT_FINGERS, 0.0), "radius", "expected a finite number > 0"),
+    (lambda s: finger_contacts(s, DEFAULT_FINGERS, np.nan), "radius", "expected a finite .* > 0"),
+    (lambda s: finger_contacts(s, DEFAULT_FINGERS, "wide"), "radius", "expected a finite .* > 0"),
+    (
+        lambda s: finger_contacts(s[..., :2], DEFAULT_FINGERS, 0.1),
+        "samples",
+        "expected last dimension 3",
+    ),
+    (lambda s: finger_contacts(s[0, :, 0], DEFAULT_FINGERS, 0.1), "samples", "expected shape"),
     (lambda s: finger_contacts(s[:, :0], DEFAULT_FINGERS, 0.1), "samples", "empty"),
-    (lambda s: finger_contacts(s.astype(bool), DEFAULT_FINGERS, 0.1), "samples", "dtype"),
+    (
+        lambda s: finger_contacts(s.astype(bool), DEFAULT_FINGERS, 0.1),
+        "samples",
+        "expected a real-valued .* got dtype bool",
+    ),
 ]
 
 
@@ -252,15 +260,47 @@ def test_mesh_rays_cover_the_disc_out_to_its_rim():
 
 
 BAD_MESH = [
-    (lambda v, f: finger_contacts_mesh(v, f + 100, [[1.0, 0, 0]], 0.1), "faces", "indices"),
-    (lambda v, f: finger_contacts_mesh(v, f - 100, [[1.0, 0, 0]], 0.1), "faces", "indices"),
-    (lambda v, f: finger_contacts_mesh(v, f * 1.0, [[1.0, 0, 0]], 0.1), "faces", "integer"),
-    (lambda v, f: finger_contacts_mesh(v, f[:, :2], [[1.0, 0, 0]], 0.1), "faces", "shape"),
-    (lambda v, f: finger_contacts_mesh(v[:, :2], f, [[1.0, 0, 0]], 0.1), "vertices", "shape"),
+    (
+        lambda v, f: finger_contacts_mesh(v, f + 100, [[1.0, 0, 0]], 0.1),
+        "faces",
+        r"expected vertex indices in \[0, 8\), got 107",
+    ),
+    (
+        lambda v, f: finger_contacts_mesh(v, f - 100, [[1.0, 0, 0]], 0.1),
+        "faces",
+        r"expected vertex indices in \[0, 8\), got -100",
+    ),
+    (
+        lambda v, f: finger_contacts_mesh(v, f * 1.0, [[1.0, 0, 0]], 0.1),
+        "faces",
+        "expected an integer array, got dtype float64",
+    ),
+    (
+        lambda v, f: finger_contacts_mesh(v, f[:, :2], [[1.0, 0, 0]], 0.1),
+        "faces",
+        r"expected shape \(T, 3\), got shape \(12, 2\)",
+    ),
+    (
+        lambda v, f: finger_contacts_mesh(v[:, :2], f, [[1.0, 0, 0]], 0.1),
+        "vertices",
+        r"expected shape \(V, 3\), got shape \(8, 2\)",
+    ),
     (lambda v, f: finger_contacts_mesh(v, f, [[0.0, 0, 0]], 0.1), "directions", "zero-length"),
-    (lambda v, f: finger_contacts_mesh(v, f, [[1.0, 0, 0]], -1), "radius", "> 0"),
-    (lambda v, f: finger_contacts_mesh(v, f, [[1.0, 0, 0]], 0.1, rays=0), "rays", "≥ 1"),
-    (lambda v, f: finger_contacts_mesh(v, f, [[1.0, 0, 0]], 0.1, rays=2.5), "rays", "integer"),
+    (
+        lambda v, f: finger_contacts_mesh(v, f, [[1.0, 0, 0]], -1),
+        "radius",
+        "expected a finite number > 0, got -1",
+    ),
+    (
+        lambda v, f: finger_contacts_mesh(v, f, [[1.0, 0, 0]], 0.1, rays=0),
+        "rays",
+        "expected an integer ≥ 1, got 0",
+    ),
+    (
+        lambda v, f: finger_contacts_mesh(v, f, [[1.0, 0, 0]], 0.1, rays=2.5),
+        "rays",
+        "expected an integer ≥ 1, got 2.5",
+    ),
     (lambda v, f: finger_contacts_mesh(v, f[:0], [[1.0, 0, 0]], 0.1), "faces", "non-empty"),
     (lambda v, f: finger_contacts_mesh(v * np.nan, f, [[1.0, 0, 0]], 0.1), "vertices", "finite"),
 ]

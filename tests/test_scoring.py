@@ -185,27 +185,39 @@ def test_knn_torch_gather_gives_differentiable_chamfer():
 
 
 BAD = [
-    (lambda s, t: chamfer_k(s[0, :, 0], t), "samples", "shape"),
-    (lambda s, t: chamfer_k(s[None], t), "samples", "shape"),
-    (lambda s, t: chamfer_k(s[..., :2], t), "samples", "last dimension"),
-    (lambda s, t: chamfer_k(s, t[:, :2]), "target", "last dimension"),
+    (lambda s, t: chamfer_k(s[0, :, 0], t), "samples", r"expected shape \(B, N, 3\) or \(N, 3\)"),
+    (lambda s, t: chamfer_k(s[None], t), "samples", r"expected shape \(B, N, 3\) or \(N, 3\)"),
+    (lambda s, t: chamfer_k(s[..., :2], t), "samples", "expected last dimension 3"),
+    (lambda s, t: chamfer_k(s, t[:, :2]), "target", "expected last dimension 3"),
     (lambda s, t: chamfer_k(s[:, :0], t), "samples", "empty"),
     (lambda s, t: chamfer_k(s, t[:0]), "target", "empty"),
-    (lambda s, t: chamfer_k(s, t, k=0), "k", ">= 1|≥ 1"),
-    (lambda s, t: chamfer_k(s, t, k=-3), "k", ">= 1|≥ 1"),
+    (lambda s, t: chamfer_k(s, t, k=0), "k", "expected an integer ≥ 1"),
+    (lambda s, t: chamfer_k(s, t, k=-3), "k", "expected an integer ≥ 1"),
     (lambda s, t: chamfer_k(s, t, k=11), "k", "larger"),
     (lambda s, t: chamfer_k(s, t, k=21, one_sided=True), "k", "larger"),
-    (lambda s, t: chamfer_k(s, t, k=2.5), "k", "integer"),
+    (lambda s, t: chamfer_k(s, t, k=2.5), "k", "expected an integer ≥ 1"),
     (lambda s, t: chamfer_k(s, t, sample_mask=np.ones((2, 19), bool)), "sample_mask", "shape"),
-    (lambda s, t: chamfer_k(s, t, sample_mask=np.ones((2, 20))), "sample_mask", "bool"),
-    (lambda s, t: chamfer_k(s.astype(bool), t), "samples", "dtype"),
-    (lambda s, t: chamfer_k(s.astype(np.complex64), t), "samples", "dtype"),
-    (lambda s, t: chamfer_k(np.array([["a", "b", "c"]]), t), "samples", "dtype"),
+    (
+        lambda s, t: chamfer_k(s, t, sample_mask=np.ones((2, 20))),
+        "sample_mask",
+        "expected a bool array, got dtype float64",
+    ),
+    (lambda s, t: chamfer_k(s.astype(bool), t), "samples", "expected a real-valued .* got dtype"),
+    (
+        lambda s, t: chamfer_k(s.astype(np.complex64), t),
+        "samples",
+        "expected a real-valued .* got dtype",
+    ),
+    (
+        lambda s, t: chamfer_k(np.array([["a", "b", "c"]]), t),
+        "samples",
+        "expected a real-valued .* got dtype",
+    ),
     (lambda s, t: chamfer_k(s, np.stack([t, t, t])), "target", "one cloud per sample"),
-    (lambda s, t: knn(s, t, 0), "k", ">= 1|≥ 1"),
+    (lambda s, t: knn(s, t, 0), "k", "expected an integer ≥ 1"),
     (lambda s, t: knn(s, t, 11), "k", "larger"),
-    (lambda s, t: knn(s, t[:, :1], 1), "reference", "last dimension"),
-    (lambda s, t: knn(s[..., :0], t, 1), "query", "last dimension"),
+    (lambda s, t: knn(s, t[:, :1], 1), "reference", "expected last dimension 3"),
+    (lambda s, t: knn(s[..., :0], t, 1), "query", "expected last dimension 3"),
 ]
 
 

@@ -357,28 +357,30 @@ def test_elites_are_the_best_of_the_minibatch() -> None:
 
 
 @pytest.mark.parametrize(
-    ("name", "kwargs"),
+    ("name", "kwargs", "what"),
     [
-        ("quantile", {"quantile": 0.0}),
-        ("quantile", {"quantile": 1.5}),
-        ("quantile", {"quantile": float("nan")}),
-        ("batch", {"batch": 17}),
-        ("batch", {"batch": 0}),
-        ("steps", {"steps": 0}),
-        ("steps", {"steps": 2.5}),
-        ("samples", {"samples": 0}),
-        ("resample_every", {"resample_every": 0}),
-        ("lr", {"lr": 0.0}),
-        ("lr", {"lr": -1e-3}),
-        ("method", {"method": "sgd"}),
-        ("nan_policy", {"nan_policy": "ignore"}),
-        ("seed", {"seed": 1.5}),
-        ("callback", {"callback": 3}),
+        ("quantile", {"quantile": 0.0}, r"a number in \(0, 1\]"),
+        ("quantile", {"quantile": 1.5}, r"a number in \(0, 1\]"),
+        ("quantile", {"quantile": float("nan")}, r"a number in \(0, 1\]"),
+        ("batch", {"batch": 17}, r"an integer ≤ samples \(16\)"),
+        ("batch", {"batch": 0}, "an integer ≥ 1"),
+        ("steps", {"steps": 0}, "an integer ≥ 1"),
+        ("steps", {"steps": 2.5}, "an integer ≥ 1"),
+        ("samples", {"samples": 0}, "an integer ≥ 1"),
+        ("resample_every", {"resample_every": 0}, "an integer ≥ 1"),
+        ("lr", {"lr": 0.0}, "a finite number > 0"),
+        ("lr", {"lr": -1e-3}, "a finite number > 0"),
+        ("method", {"method": "sgd"}, "one of 'mace', 'is', 'best'"),
+        ("nan_policy", {"nan_policy": "ignore"}, "one of 'raise', 'zero'"),
+        ("seed", {"seed": 1.5}, r"an integer seed in \[-2\*\*63, 2\*\*64\)"),
+        ("callback", {"callback": 3}, "a callable or None"),
     ],
 )
-def test_bad_arguments_raise_input_error_naming_them(name: str, kwargs: dict[str, Any]) -> None:
+def test_bad_arguments_raise_input_error_naming_them(
+    name: str, kwargs: dict[str, Any], what: str
+) -> None:
     args = {**FAST, **kwargs}
-    with pytest.raises(InputError, match=name):
+    with pytest.raises(InputError, match=rf"^{name}: expected {what}, got "):
         mace.tune(Gaussian(2), GaussianScore(), **args)
     assert issubclass(InputError, ValueError)
 
@@ -391,9 +393,10 @@ def test_objects_without_the_protocol_methods_are_refused() -> None:
         def tunable_parameters(self) -> list[Tensor]:
             return []
 
-    with pytest.raises(InputError, match=r"model .*lacks log_prob"):
+    expected = r"^model: expected an object with the methods .*, which lacks log_prob$"
+    with pytest.raises(InputError, match=expected):
         mace.tune(NoLogProb(), GaussianScore(), **FAST)  # type: ignore[arg-type]
-    with pytest.raises(InputError, match=r"task .*lacks score"):
+    with pytest.raises(InputError, match=r"^task: expected an object with the methods score\(\)"):
         mace.tune(Gaussian(2), object(), **FAST)  # type: ignore[arg-type]
     assert isinstance(Gaussian(2), mace.Model) and isinstance(GaussianScore(), mace.Task)
     assert not isinstance(NoLogProb(), mace.Model)
@@ -404,18 +407,18 @@ def test_a_model_that_breaks_the_protocol_at_runtime_is_reported() -> None:
         def sample(self, n: int) -> Tensor:
             return super().sample(n - 1)
 
-    with pytest.raises(InputError, match=r"sample\(16\) returned 15"):
+    with pytest.raises(InputError, match=r"^model: sample\(16\) returned 15"):
         mace.tune(WrongCount(2), GaussianScore(), **FAST)
 
     class SummedLogProb(Gaussian):
         def log_prob(self, x: Tensor) -> Tensor:
             return super().log_prob(x).sum()
 
-    with pytest.raises(InputError, match=r"log_prob must return a tensor of shape \(2,\)"):
+    with pytest.raises(InputError, match=r"^model: log_prob must return a tensor of shape \(2,\)"):
         mace.tune(SummedLogProb(2), GaussianScore(), **FAST)
 
     frozen = Gaussian(2).requires_grad_(False)
-    with pytest.raises(InputError, match="requires_grad"):
+    with pytest.raises(InputError, match=r"^model: .*requires_grad"):
         mace.tune(frozen, GaussianScore(), **FAST)
 
 
@@ -594,7 +597,7 @@ def test_save_load_round_trip(tmp_path: Any) -> None:
     assert torch.equal(loaded.best(5)[1], result.best(5)[1])
     assert loaded.config == result.config and loaded.method == result.method
 
-    with pytest.raises(InputError, match="does not match"):
+    with pytest.raises(InputError, match="^model: does not match"):
         mace.TuneResult.load(path, Gaussian(3))
 
 
@@ -611,9 +614,9 @@ def test_load_refuses_unknown_format(tmp_path: Any) -> None:
     meta = json.loads((path / "result.json").read_text())
     meta["format_version"] = 99
     (path / "result.json").write_text(json.dumps(meta))
-    with pytest.raises(InputError, match="format_version"):
+    with pytest.raises(InputError, match="^path: .* has format_version 99"):
         mace.TuneResult.load(path, Gaussian(2))
-    with pytest.raises(InputError, match="no saved TuneResult"):
+    with pytest.raises(InputError, match="^path: .* holds no saved TuneResult"):
         mace.TuneResult.load(tmp_path / "nowhere", Gaussian(2))
 
 
@@ -655,13 +658,13 @@ def test_gaussian_model() -> None:
     assert big.shape == (20000, 3)
     assert torch.allclose(big.mean(0), g.mean.detach(), atol=0.06)
     assert torch.allclose(big.std(0), g.std.detach(), atol=0.06)
-    with pytest.raises(InputError, match="std"):
+    with pytest.raises(InputError, match="^std: expected numbers > 0"):
         Gaussian(2, std=0.0)
-    with pytest.raises(InputError, match="dim"):
+    with pytest.raises(InputError, match="^dim: expected an integer ≥ 1"):
         Gaussian(0)
-    with pytest.raises(InputError, match="mean"):
+    with pytest.raises(InputError, match=r"^mean: expected a number or shape \(2,\)"):
         Gaussian(2, mean=[1.0, 2.0, 3.0])
-    with pytest.raises(InputError, match="shape"):
+    with pytest.raises(InputError, match=r"^x: expected shape \(\.\.\., 3\)"):
         g.log_prob(torch.zeros(4, 2))
 
 
@@ -710,6 +713,6 @@ def test_update_threads_is_restored_and_validated():
     mace.tune(model, Task(), steps=8, samples=32, resample_every=4, quantile=0.25, lr=0.01,
               progress=False, update_threads=1)  # fmt: skip
     assert torch.get_num_threads() == before
-    with pytest.raises(mace.InputError, match="update_threads"):
+    with pytest.raises(mace.InputError, match="^update_threads: expected an integer ≥ 1"):
         mace.tune(model, Task(), steps=8, samples=32, resample_every=4, quantile=0.25, lr=0.01,
                   progress=False, update_threads=0)  # fmt: skip

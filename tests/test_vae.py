@@ -95,9 +95,9 @@ def test_kl_matches_torch_distributions() -> None:
 
 def test_bad_shapes() -> None:
     vae = tiny_vae()
-    with pytest.raises(mace.InputError):
+    with pytest.raises(mace.InputError, match=r"^x: expected shape \(B, N>0, 3\), got shape"):
         vae.encode(torch.zeros(2, 10, 2))
-    with pytest.raises(mace.InputError):
+    with pytest.raises(mace.InputError, match=r"^z: expected shape \(B, 8\), got shape \(2, 9\)"):
         vae.decode(torch.zeros(2, 9))
 
 
@@ -321,7 +321,7 @@ def test_raw_tensor_log_prob_and_copy(prior: LatentPriorVAE) -> None:
         prior.proxy = proxy  # type: ignore[assignment]
         lp = prior.log_prob(x)
         assert lp.shape == (5,) and lp.requires_grad
-    with pytest.raises(mace.InputError):
+    with pytest.raises(mace.InputError, match="^proxy: expected one of 'latent', 'encoder'"):
         prior.proxy = "other"  # type: ignore[assignment]
     twin = copy.deepcopy(prior)
     with torch.no_grad():
@@ -354,7 +354,7 @@ def test_shipped_prior_loads_frozen(shipped: LatentPriorVAE) -> None:
     # a fresh copy per load
     other = mace.priors.load("boxes", proxy="encoder")
     assert other.proxy == "encoder" and other.vae is not shipped.vae
-    with pytest.raises(mace.InputError, match="unknown prior"):
+    with pytest.raises(mace.InputError, match=r"^name: expected one of"):
         mace.priors.load("no-such-prior")
 
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from mace import _validate
 from mace.errors import InputError
 
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
@@ -56,7 +57,7 @@ def float_array(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.nda
         origin = Origin(torch=True, device=x.device)
         t = x.detach()
         if t.dtype in (torch.bool, torch.complex64, torch.complex128) or t.is_complex():
-            raise InputError(f"{arg}: expected a real-valued float tensor, got dtype {t.dtype}")
+            raise _validate.fail_dtype(arg, "a real-valued float tensor", t.dtype)
         if t.dtype not in (torch.float32, torch.float64):
             t = t.to(torch.float32)
         if t.device.type != "cpu":
@@ -67,10 +68,13 @@ def float_array(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.nda
         try:
             arr = np.asarray(x)
         except (TypeError, ValueError) as e:
-            raise InputError(f"{arg}: expected a numeric array, could not convert: {e}") from e
+            raise InputError(
+                f"{arg}: expected a numeric array, got a {type(x).__name__} numpy cannot "
+                f"convert ({e})"
+            ) from e
     kind = arr.dtype.kind
     if kind not in "fiu":
-        raise InputError(f"{arg}: expected a real-valued numeric array, got dtype {arr.dtype}")
+        raise _validate.fail_dtype(arg, "a real-valued numeric array", arr.dtype)
     want = dtype if dtype is not None else (arr.dtype if arr.dtype in _FLOATS else np.float32)
     return np.ascontiguousarray(arr, dtype=want), origin
 
@@ -81,7 +85,7 @@ def bool_array(x: Any, arg: str) -> np.ndarray:
         x = x.detach().cpu().numpy()
     arr = np.asarray(x)
     if arr.dtype != np.bool_:
-        raise InputError(f"{arg}: expected a bool array, got dtype {arr.dtype}")
+        raise _validate.fail_dtype(arg, "a bool array", arr.dtype)
     return np.ascontiguousarray(arr)
 
 
@@ -92,8 +96,8 @@ def clouds(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.ndarray,
     """
     arr, origin = float_array(x, arg, dtype)
     if arr.ndim not in (2, 3):
-        raise InputError(f"{arg}: expected shape (B, N, 3) or (N, 3), got {tuple(arr.shape)}")
+        raise _validate.fail_shape(arg, "shape (B, N, 3) or (N, 3)", arr.shape)
     if arr.shape[-1] != 3:
-        raise InputError(f"{arg}: last dimension must be 3 (xyz), got shape {tuple(arr.shape)}")
+        raise _validate.fail_shape(arg, "last dimension 3 (xyz)", arr.shape)
     single = arr.ndim == 2
     return (arr[None] if single else arr), origin, single

@@ -20,6 +20,8 @@ from mace.errors import InputError
 __all__ = [
     "choice",
     "fail",
+    "fail_dtype",
+    "fail_shape",
     "finite_real",
     "int_at_least",
     "nonneg_int",
@@ -35,6 +37,19 @@ __all__ = [
 def fail(name: str, expected: str, got: Any) -> InputError:
     """The error ``"<name>: expected <expected>, got <got!r>"`` (to ``raise``)."""
     return InputError(f"{name}: expected {expected}, got {got!r}")
+
+
+def fail_shape(name: str, expected: str, shape: Any) -> InputError:
+    """The error ``"<name>: expected <expected>, got shape <shape>"`` (to ``raise``).
+
+    ``expected`` is the whole expectation, e.g. ``"shape (B, N, 3)"`` or ``"3 columns"``.
+    """
+    return InputError(f"{name}: expected {expected}, got shape {tuple(shape)}")
+
+
+def fail_dtype(name: str, expected: str, dtype: Any) -> InputError:
+    """The error ``"<name>: expected <expected>, got dtype <dtype>"`` (to ``raise``)."""
+    return InputError(f"{name}: expected {expected}, got dtype {dtype}")
 
 
 def _is_int(value: Any) -> bool:

@@ -52,7 +52,7 @@ def pack_state(state: Mapping[str, Tensor], *, int8: bool = True) -> dict[str, A
 def unpack_state(packed: Mapping[str, Any]) -> dict[str, Tensor]:
     """The inverse of :func:`pack_state`: float32 tensors (non-float ones unchanged)."""
     if not isinstance(packed, Mapping) or "tensors" not in packed:
-        raise InputError("weights: not a packed mace state (no 'tensors' entry)")
+        raise InputError("packed: not a packed mace state (no 'tensors' entry)")
     out = {k: (v.float() if v.is_floating_point() else v) for k, v in packed["tensors"].items()}
     for name, entry in packed.get("int8", {}).items():
         out[name] = entry["q"].float() * entry["scale"].float()

@@ -22,9 +22,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from mace import _core
+from mace import _core, _validate
 from mace._arrays import float_array
-from mace.errors import InputError
 from mace.robots import UrdfRobot
 
 __all__ = [
@@ -47,15 +46,7 @@ GEOMETRIES = ("hull", "capsules")
 
 
 def _vector(value: Any, n: int, arg: str) -> tuple[float, ...]:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise InputError(f"{arg}: expected {n} numbers, got {value!r}") from e
-    if arr.shape != (n,):
-        raise InputError(f"{arg}: expected {n} numbers, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{arg}: expected finite numbers, got {value!r}")
-    return tuple(float(v) for v in arr)
+    return tuple(float(v) for v in _validate.vector(arg, value, n))
 
 
 @dataclass(frozen=True, init=False)
@@ -86,11 +77,11 @@ class Box:
         c = _vector(center, 3, "center")
         s = _vector(size, 3, "size")
         if min(s) <= 0.0:
-            raise InputError(f"size: every edge length must be > 0, got {s}")
+            raise _validate.fail("size", "3 edge lengths > 0", s)
         q = _vector(quat_xyzw, 4, "quat_xyzw")
         norm = math.sqrt(sum(v * v for v in q))
         if norm < 1e-12:
-            raise InputError(f"quat_xyzw: a zero quaternion has no orientation, got {q}")
+            raise _validate.fail("quat_xyzw", "a non-zero quaternion", q)
         object.__setattr__(self, "center", c)
         object.__setattr__(self, "size", s)
         object.__setattr__(self, "quat_xyzw", tuple(v / norm for v in q))
@@ -157,17 +148,13 @@ class ArmChecker:
         geometry: str = "hull",
     ) -> None:
         if not isinstance(robot, UrdfRobot):
-            raise InputError(f"robot: expected a mace.robots robot, got {type(robot).__name__}")
+            raise _validate.fail("robot", "a mace.robots robot", type(robot))
         boxes = list(obstacles)
         for i, b in enumerate(boxes):
             if not isinstance(b, Box):
-                raise InputError(f"obstacles: item {i} is a {type(b).__name__}, not a Box")
-        if isinstance(margin, bool) or not isinstance(margin, (int, float)):
-            raise InputError(f"margin: expected a number, got {margin!r}")
-        if not (math.isfinite(margin) and margin >= 0):
-            raise InputError(f"margin: expected a finite number ≥ 0, got {margin!r}")
-        if not isinstance(geometry, str) or geometry not in GEOMETRIES:
-            raise InputError(f"geometry: expected one of {GEOMETRIES}, got {geometry!r}")
+                raise _validate.fail("obstacles", f"a Box as item {i}", b)
+        margin = _validate.nonneg_real("margin", margin)
+        geometry = _validate.choice("geometry", geometry, GEOMETRIES)
         self.robot = robot
         self.geometry = geometry
         self.obstacles: tuple[Box, ...] = tuple(boxes)
@@ -226,7 +213,7 @@ class ArmChecker:
             arr = arr[None]
         dof = self.robot.dof
         if arr.ndim != 2 or arr.shape[1] != dof:
-            raise InputError(f"q: expected shape (B, {dof}) or ({dof},), got {tuple(np.shape(q))}")
+            raise _validate.fail_shape("q", f"shape (B, {dof}) or ({dof},)", np.shape(q))
         arr = np.ascontiguousarray(arr, dtype=np.float64)
         collides, ee, verdict = self._core.check(arr)
         ee = ee.astype(dtype, copy=False)
@@ -246,7 +233,7 @@ class ArmChecker:
         ``geometry="hull"`` they are the broad phase, not the collision shape)."""
         arr, _ = float_array(q, "q", dtype=np.dtype(np.float64))
         if arr.shape != (self.robot.dof,):
-            raise InputError(f"q: expected shape ({self.robot.dof},), got {arr.shape}")
+            raise _validate.fail_shape("q", f"shape ({self.robot.dof},)", arr.shape)
         return self._core.world_capsules(arr)
 
     def __repr__(self) -> str:

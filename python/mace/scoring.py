@@ -12,10 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from mace import _core
+from mace import _core, _validate
 from mace._arrays import _is_tensor, bool_array, clouds, float_array
 from mace.collision import ArmCheck, ArmChecker, Box
-from mace.errors import InputError
 
 __all__ = [
     "ArmCheck",
@@ -73,8 +72,8 @@ def chamfer_k(
         mask = bool_array(sample_mask, "sample_mask")
         if single and mask.ndim == 1:
             mask = mask[None]
-    _check_int(k, "k")
-    out = _core.chamfer_k(s, t, int(k), bool(one_sided), mask)
+    k = _validate.positive_int("k", k)
+    out = _core.chamfer_k(s, t, k, bool(one_sided), mask)
     return origin.back(out)
 
 
@@ -98,8 +97,8 @@ def knn(query: Any, reference: Any, k: int) -> Any:
     r, _, _ = clouds(reference, "reference", dtype=q.dtype)
     if r.shape[0] == 1 and np.ndim(reference) == 2:
         r = r[0]
-    _check_int(k, "k")
-    out = _core.knn(q, r, int(k))
+    k = _validate.positive_int("k", k)
+    out = _core.knn(q, r, k)
     return origin.back(out[0] if single else out)
 
 
@@ -177,31 +176,24 @@ def finger_contacts_mesh(
     """
     v, origin = float_array(vertices, "vertices")
     if v.ndim != 2 or v.shape[1] != 3:
-        raise InputError(f"vertices: expected shape (V, 3), got {tuple(v.shape)}")
+        raise _validate.fail_shape("vertices", "shape (V, 3)", v.shape)
     f = _faces(faces, v.shape[0])
     d = _directions(directions)
     r = _radius(radius)
-    _check_int(rays, "rays")
-    if rays < 1:
-        raise InputError(f"rays: must be ≥ 1, got {rays}")
-    points, depth, hit = _core.finger_contacts_mesh(v, f, d, r, int(rays))
+    rays = _validate.positive_int("rays", rays)
+    points, depth, hit = _core.finger_contacts_mesh(v, f, d, r, rays)
     return origin.back(points), origin.back(depth), origin.back(hit)
 
 
 def _directions(directions: Any) -> np.ndarray:
     d, _ = float_array(directions, "directions", dtype=np.dtype(np.float64))
     if d.ndim != 2 or d.shape[1] != 3:
-        raise InputError(f"directions: expected shape (F, 3), got {tuple(d.shape)}")
+        raise _validate.fail_shape("directions", "shape (F, 3)", d.shape)
     return d
 
 
 def _radius(radius: Any) -> float:
-    if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)):
-        raise InputError(f"radius: expected a number, got {radius!r}")
-    r = float(radius)
-    if not (np.isfinite(r) and r > 0):
-        raise InputError(f"radius: must be a finite number > 0, got {radius!r}")
-    return r
+    return _validate.positive_real("radius", radius)
 
 
 def _faces(faces: Any, n_vertices: int) -> np.ndarray:
@@ -209,21 +201,15 @@ def _faces(faces: Any, n_vertices: int) -> np.ndarray:
         faces = faces.detach().cpu().numpy()
     f = np.asarray(faces)
     if f.dtype.kind not in "iu":
-        raise InputError(f"faces: expected an integer array, got dtype {f.dtype}")
+        raise _validate.fail_dtype("faces", "an integer array", f.dtype)
     if f.ndim != 2 or f.shape[1] != 3:
-        raise InputError(f"faces: expected shape (T, 3), got {tuple(f.shape)}")
+        raise _validate.fail_shape("faces", "shape (T, 3)", f.shape)
     if f.size and (f.min() < 0 or f.max() >= n_vertices):
-        raise InputError(
-            f"faces: vertex indices must lie in [0, {n_vertices}), got [{f.min()}, {f.max()}]"
-        )
+        bad = int(f.min()) if f.min() < 0 else int(f.max())
+        raise _validate.fail("faces", f"vertex indices in [0, {n_vertices})", bad)
     return np.ascontiguousarray(f, dtype=np.uint32)
 
 
 def simd_level() -> str:
     """The instruction set the kernels run with on this CPU: avx512, avx2 or baseline."""
     return _core.simd_level()
-
-
-def _check_int(value: Any, arg: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise InputError(f"{arg}: expected an integer, got {value!r}")

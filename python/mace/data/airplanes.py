@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import trimesh
 
+from mace import _validate
 from mace.errors import InputError
 
 __all__ = [
@@ -294,23 +295,16 @@ def _normalized(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=v, faces=mesh.faces, process=False)
 
 
-def _check_count(value: object, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise InputError(f"{name}: expected an integer ≥ {minimum}, got {value!r}")
-    return int(value)
-
-
 def _streams(seed: int, i: int) -> tuple[np.random.Generator, np.random.Generator]:
     """(shape, sampling) generators of airplane ``i``: independent of how many are made."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed: expected an integer ≥ 0, got {seed!r}")
-    shape, points = np.random.SeedSequence(int(seed), spawn_key=(i,)).spawn(2)
+    seed = _validate.nonneg_int("seed", seed)
+    shape, points = np.random.SeedSequence(seed, spawn_key=(i,)).spawn(2)
     return np.random.default_rng(shape), np.random.default_rng(points)
 
 
 def airplane_meshes(n: int, seed: int = 0) -> list[trimesh.Trimesh]:
     """``n`` normalised airplane meshes (see the module doc), reproducible by ``seed``."""
-    n = _check_count(n, "n", 0)
+    n = _validate.nonneg_int("n", n)
     return [airplane_mesh(random_params(_streams(seed, i)[0])) for i in range(n)]
 
 
@@ -322,7 +316,7 @@ def sample_surface(
     Faces are drawn with probability proportional to their area, then a point uniformly
     inside each drawn triangle. Returns ``(points, 3)`` float32.
     """
-    points = _check_count(points, "points", 1)
+    points = _validate.positive_int("points", points)
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     areas = np.asarray(mesh.area_faces, dtype=np.float64)
     cdf = np.cumsum(areas)
@@ -341,7 +335,7 @@ def rotate_z(clouds: np.ndarray, angles: np.ndarray) -> np.ndarray:
     clouds = np.asarray(clouds)
     angles = np.asarray(angles, dtype=np.float64).reshape(-1)
     if clouds.ndim != 3 or clouds.shape[-1] != 3:
-        raise InputError(f"clouds: expected shape (n, N, 3), got {clouds.shape}")
+        raise _validate.fail_shape("clouds", "shape (n, N, 3)", clouds.shape)
     if angles.shape[0] != clouds.shape[0]:
         raise InputError(
             f"angles: expected one angle per cloud ({clouds.shape[0]}), got {angles.shape[0]}"
@@ -373,8 +367,8 @@ def airplanes(n: int, points: int = 2048, seed: int = 0, rotate: bool = False) -
     uniform in [−π/4, π/4] (the seed's training augmentation), drawn from its own stream
     so the shapes do not change with the flag.
     """
-    n = _check_count(n, "n", 0)
-    points = _check_count(points, "points", 1)
+    n = _validate.nonneg_int("n", n)
+    points = _validate.positive_int("points", points)
     out = np.empty((n, points, 3), dtype=np.float32)
     for i in range(n):
         shape_rng, point_rng = _streams(seed, i)

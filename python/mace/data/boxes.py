@@ -14,6 +14,7 @@ from typing import TypeVar
 import numpy as np
 import torch
 
+from mace import _validate
 from mace.errors import InputError
 
 #: Range of every edge length (x, y and z independently), uniform: ``[EDGE_MIN, EDGE_MAX]``.
@@ -60,12 +61,6 @@ class BoxParams:
         return np.stack([lx, ly, lz], axis=-1)
 
 
-def _check_count(value: object, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise InputError(f"{name} must be an int >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def _rng(seed: int | np.random.Generator | None) -> np.random.Generator:
     return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
@@ -95,8 +90,8 @@ def boxes(
     Returns:
         ``(n, points, 3)`` float32 clouds, and the params when ``return_params``.
     """
-    n = _check_count(n, "n", 0)
-    points = _check_count(points, "points", 1)
+    n = _validate.nonneg_int("n", n)
+    points = _validate.positive_int("points", points)
     rng = _rng(seed)
     params = BoxParams(
         size=rng.uniform(EDGE_MIN, EDGE_MAX, size=(n, 3)),
@@ -118,11 +113,14 @@ def box_surface(
     Returns:
         ``(n, points, 3)`` float32.
     """
-    points = _check_count(points, "points", 1)
+    points = _validate.positive_int("points", points)
     size = np.asarray(params.size, dtype=np.float64).reshape(-1, 3)
     angle = np.asarray(params.angle, dtype=np.float64).reshape(-1)
-    if len(angle) != len(size) or not (np.all(np.isfinite(size)) and np.all(size > 0)):
-        raise InputError("params must hold (n, 3) positive finite sizes and (n,) angles")
+    if len(angle) != len(size):
+        raise _validate.fail("params", f"one angle per box ({len(size)})", len(angle))
+    bad = size[~(np.isfinite(size) & (size > 0))]
+    if bad.size:
+        raise _validate.fail("params", "finite box sizes > 0", float(bad[0]))
     rng = _rng(seed)
     n = len(size)
 
@@ -164,13 +162,13 @@ class Plane:
     def __post_init__(self) -> None:
         normal = np.asarray(self.normal, dtype=np.float64).reshape(-1)
         if normal.shape != (3,) or not np.all(np.isfinite(normal)):
-            raise InputError(f"normal must be 3 finite numbers, got {self.normal!r}")
+            raise _validate.fail("normal", "3 finite numbers", self.normal)
         norm = float(np.linalg.norm(normal))
         if norm == 0.0:
-            raise InputError("normal must be non-zero")
+            raise _validate.fail("normal", "a non-zero vector", self.normal)
         offset = float(self.offset)
         if not np.isfinite(offset):
-            raise InputError(f"offset must be finite, got {self.offset!r}")
+            raise _validate.fail("offset", "a finite number", self.offset)
         normal.setflags(write=False)
         object.__setattr__(self, "normal", normal / norm)
         object.__setattr__(self, "offset", offset / norm)
@@ -186,7 +184,7 @@ class Plane:
     def keep(self, points: ArrayT) -> ArrayT:
         """Boolean mask (...,) of the points (..., 3) on the kept side; numpy or torch."""
         if points.shape[-1:] != (3,):
-            raise InputError(f"points must have shape (..., 3), got {tuple(points.shape)}")
+            raise _validate.fail_shape("points", "shape (..., 3)", points.shape)
         return self.signed_distance(points) > 0
 
     def cut(self, cloud: ArrayT) -> ArrayT:
@@ -218,17 +216,18 @@ def random_cut(
         :class:`Plane` (so a simulator can apply the very same cut to other clouds).
     """
     if not isinstance(cloud, (np.ndarray, torch.Tensor)):
-        raise InputError(f"cloud must be a numpy array or torch tensor, got {type(cloud)}")
+        raise _validate.fail("cloud", "a numpy array or torch tensor", type(cloud))
     if cloud.ndim != 2 or cloud.shape[1] != 3 or cloud.shape[0] < 5:
-        raise InputError(f"cloud must have shape (N>=5, 3), got {tuple(cloud.shape)}")
+        raise _validate.fail_shape("cloud", "shape (N, 3) with N ≥ 5", cloud.shape)
     pts = cloud.detach().cpu().numpy() if isinstance(cloud, torch.Tensor) else cloud
     pts = np.asarray(pts, dtype=np.float64)
     if not np.all(np.isfinite(pts)):
-        raise InputError("cloud contains NaN or inf")
-    if not 0.0 < min_fraction <= max_fraction < 1.0:
-        raise InputError(
-            f"need 0 < min_fraction <= max_fraction < 1, got {min_fraction}, {max_fraction}"
-        )
+        raise InputError("cloud: contains NaN or inf")
+    if not 0.0 < min_fraction < 1.0:
+        raise _validate.fail("min_fraction", "a number in (0, 1)", min_fraction)
+    if not min_fraction <= max_fraction < 1.0:
+        what = f"a number in [min_fraction={min_fraction}, 1)"
+        raise _validate.fail("max_fraction", what, max_fraction)
     rng = _rng(seed)
     n_pts = pts.shape[0]
     normal = rng.normal(size=3)

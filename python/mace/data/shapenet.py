@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mace import _validate
 from mace.errors import InputError
 
 __all__ = ["SYNSETS", "ShapeNetClouds", "read_ply_points"]
@@ -173,11 +174,10 @@ class ShapeNetClouds:
     ) -> None:
         root = Path(root)
         if not root.is_dir():
-            raise InputError(f"root: {root} is not a directory")
+            raise _validate.fail("root", "a directory", str(root))
         if isinstance(classes, str):
             classes = (classes,)
-        if axes not in ("shapenet", None):
-            raise InputError(f"axes: expected 'shapenet' or None, got {axes!r}")
+        _validate.choice("axes", axes, ("shapenet", None))
         self.root = root
         self.axes = axes
         self.normalize = bool(normalize)
@@ -185,7 +185,7 @@ class ShapeNetClouds:
         self.labels: list[str] = []
         self.classes = tuple(classes)
         if not self.classes:
-            raise InputError("classes: expected at least one class")
+            raise _validate.fail("classes", "at least one class", self.classes)
         for name in self.classes:
             folder = root / _synset(name)
             if not folder.is_dir():

@@ -32,8 +32,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mace import _validate
 from mace._weights import read_weights, save_weights
-from mace.errors import InputError
 from mace.models.vae import PointNetEncoder, chamfer_distance
 
 __all__ = ["ContactCVAE", "CVAELoss", "contact_condition"]
@@ -50,13 +50,12 @@ def contact_condition(points: Any, hit: Any) -> Tensor:
     """
     p = torch.as_tensor(points, dtype=torch.float32)
     h = torch.as_tensor(hit, dtype=torch.bool, device=p.device)
+    if p.ndim not in (2, 3) or p.shape[-1] != 3:
+        raise _validate.fail_shape("points", "shape (B, F, 3) or (F, 3)", p.shape)
     if p.ndim == 2:
         p, h = p[None], h[None]
-    if p.ndim != 3 or p.shape[-1] != 3 or h.shape != p.shape[:2]:
-        raise InputError(
-            f"points, hit: expected shapes (B, F, 3) and (B, F), got {tuple(p.shape)}, "
-            f"{tuple(h.shape)}"
-        )
+    if h.shape != p.shape[:2]:
+        raise _validate.fail_shape("hit", f"shape {tuple(p.shape[:2])} like points", h.shape)
     p = torch.where(h[..., None], p, torch.zeros((), dtype=p.dtype, device=p.device))
     return torch.cat([p, h[..., None].to(p.dtype)], dim=-1).flatten(1)
 
@@ -112,11 +111,13 @@ class ContactCVAE(nn.Module):
         condition_hidden: Sequence[int] = (256, 256),
     ) -> None:
         super().__init__()
-        if fingers < 1 or latent_dim < 1 or num_points < 1:
-            raise InputError(
-                f"fingers, latent_dim, num_points: must be ≥ 1, got {fingers}, {latent_dim}, "
-                f"{num_points}"
-            )
+        for name, value in (
+            ("fingers", fingers),
+            ("latent_dim", latent_dim),
+            ("num_points", num_points),
+        ):
+            if value < 1:
+                raise _validate.fail(name, "an integer ≥ 1", value)
         self.fingers = int(fingers)
         self.latent_dim = int(latent_dim)
         self.num_points = int(num_points)
@@ -168,10 +169,8 @@ class ContactCVAE(nn.Module):
 
     def _check_condition(self, c: Tensor) -> Tensor:
         if c.ndim != 2 or c.shape[1] != 4 * self.fingers:
-            raise InputError(
-                f"c: expected a condition of shape (B, {4 * self.fingers}) "
-                f"(see contact_condition), got {tuple(c.shape)}"
-            )
+            what = f"a condition of shape (B, {4 * self.fingers}) (see contact_condition)"
+            raise _validate.fail_shape("c", what, c.shape)
         return c
 
     def prior(self, c: Tensor) -> tuple[Tensor, Tensor]:
@@ -184,7 +183,7 @@ class ContactCVAE(nn.Module):
     def encode(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Recognition q(z | x): x (B, N, 3) → (μ, log σ²)."""
         if x.ndim != 3 or x.shape[-1] != 3 or x.shape[1] == 0:
-            raise InputError(f"x: expected shape (B, N>0, 3), got {tuple(x.shape)}")
+            raise _validate.fail_shape("x", "shape (B, N>0, 3)", x.shape)
         return self.encoder(x)
 
     def decode(self, z: Tensor, prior_mu: Tensor) -> Tensor:
@@ -221,7 +220,7 @@ class ContactCVAE(nn.Module):
         """
         target = x if target is None else target
         if c.shape[0] != x.shape[0]:
-            raise InputError(f"c: expected {x.shape[0]} rows like x, got {c.shape[0]}")
+            raise _validate.fail("c", f"{x.shape[0]} rows like x", c.shape[0])
         mu, logvar = self.encode(x)
         pmu, plogvar = self.prior(c)
         eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
@@ -236,9 +235,9 @@ class ContactCVAE(nn.Module):
         """``n`` clouds from p(x | c) for one condition ``c`` ((4F,) or (1, 4F)): (n, N, 3)."""
         c = c.reshape(1, -1) if c.ndim == 1 else c
         if c.shape[0] != 1:
-            raise InputError(f"c: expected one condition, got {c.shape[0]}")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise InputError(f"n: expected an integer ≥ 0, got {n!r}")
+            width = 4 * self.fingers
+            raise _validate.fail_shape("c", f"one condition, ({width},) or (1, {width})", c.shape)
+        n = _validate.nonneg_int("n", n)
         pmu, plogvar = self.prior(c)
         eps = torch.randn(
             (n, self.latent_dim), generator=generator, device=pmu.device, dtype=pmu.dtype

@@ -7,13 +7,12 @@ the importance-sampling baseline (``method="is"``) recovers a Gaussian posterior
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn
 
-from mace.errors import InputError
+from mace import _validate
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -23,13 +22,13 @@ def _as_vector(name: str, value: float | Sequence[float] | Tensor, dim: int) -> 
     try:
         t = torch.as_tensor(value, dtype=torch.get_default_dtype()).detach().clone()
     except (TypeError, ValueError, RuntimeError) as e:
-        raise InputError(f"{name} must be a number or a sequence of {dim} numbers") from e
+        raise _validate.fail(name, f"a number or {dim} numbers", value) from e
     if t.dim() == 0:
         t = t.expand(dim).clone()
     if t.shape != (dim,):
-        raise InputError(f"{name} must be a number or have shape ({dim},), got {tuple(t.shape)}")
+        raise _validate.fail_shape(name, f"a number or shape ({dim},)", t.shape)
     if not bool(torch.isfinite(t).all()):
-        raise InputError(f"{name} must be finite")
+        raise _validate.fail(name, "finite numbers", value)
     return t
 
 
@@ -58,13 +57,11 @@ class Gaussian(nn.Module):
         std: float | Sequence[float] | Tensor = 1.0,
     ) -> None:
         super().__init__()
-        if isinstance(dim, bool) or not isinstance(dim, numbers.Integral) or dim < 1:
-            raise InputError(f"dim must be an integer >= 1, got {dim!r}")
-        self.dim = int(dim)
+        self.dim = _validate.positive_int("dim", dim)
         mean_t = _as_vector("mean", mean, self.dim)
         std_t = _as_vector("std", std, self.dim)
         if not bool((std_t > 0).all()):
-            raise InputError("std must be > 0")
+            raise _validate.fail("std", "numbers > 0", std)
         self.mean = nn.Parameter(mean_t)
         self.log_std = nn.Parameter(std_t.log())
 
@@ -75,16 +72,16 @@ class Gaussian(nn.Module):
 
     def sample(self, n: int) -> Tensor:
         """``n`` samples, shape ``(n, dim)`` (reparametrised: differentiable outside no_grad)."""
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
-            raise InputError(f"n must be an integer >= 0, got {n!r}")
-        eps = torch.randn(int(n), self.dim, device=self.mean.device, dtype=self.mean.dtype)
+        n = _validate.nonneg_int("n", n)
+        eps = torch.randn(n, self.dim, device=self.mean.device, dtype=self.mean.dtype)
         return self.mean + self.std * eps
 
     def log_prob(self, x: Tensor) -> Tensor:
         """Exact log-density of ``x`` of shape ``(..., dim)``; returns shape ``(...)``."""
-        if not isinstance(x, Tensor) or x.dim() < 1 or x.shape[-1] != self.dim:
-            shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-            raise InputError(f"x must be a tensor of shape (..., {self.dim}), got {shape}")
+        if not isinstance(x, Tensor):
+            raise _validate.fail("x", f"a tensor of shape (..., {self.dim})", type(x))
+        if x.dim() < 1 or x.shape[-1] != self.dim:
+            raise _validate.fail_shape("x", f"shape (..., {self.dim})", x.shape)
         z = (x - self.mean) / self.std
         return (-0.5 * z.square() - self.log_std - _HALF_LOG_2PI).sum(dim=-1)
 

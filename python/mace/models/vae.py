@@ -24,8 +24,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mace import _validate
 from mace._weights import read_weights, save_weights
-from mace.errors import InputError
 from mace.scoring import knn
 
 Proxy = Literal["latent", "encoder"]
@@ -49,13 +49,12 @@ def chamfer_distance(a: Tensor, b: Tensor) -> Tensor:
     Returns:
         (B,) tensor.
     """
-    if a.ndim != 3 or b.ndim != 3 or a.shape[-1] != 3 or b.shape[-1] != 3:
-        raise InputError(
-            f"a and b must have shapes (B, N, 3) and (B, M, 3), got {tuple(a.shape)}, "
-            f"{tuple(b.shape)}"
-        )
+    if a.ndim != 3 or a.shape[-1] != 3:
+        raise _validate.fail_shape("a", "shape (B, N, 3)", a.shape)
+    if b.ndim != 3 or b.shape[-1] != 3:
+        raise _validate.fail_shape("b", "shape (B, M, 3)", b.shape)
     if a.shape[0] != b.shape[0]:
-        raise InputError(f"a and b must have the same batch size, got {a.shape[0]}, {b.shape[0]}")
+        raise _validate.fail("b", f"{a.shape[0]} clouds, as many as a", b.shape[0])
     with torch.no_grad():
         a_c = a.detach().to("cpu", torch.float32).contiguous()
         b_c = b.detach().to("cpu", torch.float32).contiguous()
@@ -68,9 +67,9 @@ def chamfer_distance(a: Tensor, b: Tensor) -> Tensor:
 
 def _check_clouds(x: Any, name: str = "x") -> Tensor:
     if not isinstance(x, Tensor):
-        raise InputError(f"{name} must be a torch tensor of shape (B, N, 3), got {type(x)}")
+        raise _validate.fail(name, "a torch tensor of shape (B, N, 3)", type(x))
     if x.ndim != 3 or x.shape[-1] != 3 or x.shape[1] == 0:
-        raise InputError(f"{name} must have shape (B, N>0, 3), got {tuple(x.shape)}")
+        raise _validate.fail_shape(name, "shape (B, N>0, 3)", x.shape)
     return x
 
 
@@ -87,8 +86,7 @@ class PointNetEncoder(nn.Module):
         norm: str = "none",
     ) -> None:
         super().__init__()
-        if norm not in ("none", "batch"):
-            raise InputError(f"norm: expected 'none' or 'batch', got {norm!r}")
+        _validate.choice("norm", norm, ("none", "batch"))
         dims = [3, *channels]
         self.point_layers = nn.ModuleList(
             nn.Linear(i, o) for i, o in zip(dims[:-1], dims[1:], strict=True)
@@ -170,12 +168,10 @@ class PointCloudVAE(nn.Module):
         encoder_norm: str = "none",
     ) -> None:
         super().__init__()
-        if latent_dim < 1 or num_points < 1:
-            raise InputError(
-                f"latent_dim and num_points must be >= 1, got {latent_dim}, {num_points}"
-            )
-        if not (sigma_z > 0 and math.isfinite(sigma_z)):
-            raise InputError(f"sigma_z must be positive and finite, got {sigma_z}")
+        for name, value in (("latent_dim", latent_dim), ("num_points", num_points)):
+            if value < 1:
+                raise _validate.fail(name, "an integer ≥ 1", value)
+        sigma_z = _validate.positive_real("sigma_z", sigma_z)
         self.latent_dim = int(latent_dim)
         self.num_points = int(num_points)
         self.encoder_channels = tuple(int(c) for c in encoder_channels)
@@ -224,7 +220,7 @@ class PointCloudVAE(nn.Module):
     def decode(self, z: Tensor) -> Tensor:
         """z (B, latent_dim) → clouds (B, num_points, 3)."""
         if z.ndim != 2 or z.shape[1] != self.latent_dim:
-            raise InputError(f"z must have shape (B, {self.latent_dim}), got {tuple(z.shape)}")
+            raise _validate.fail_shape("z", f"shape (B, {self.latent_dim})", z.shape)
         return self.decoder(z)
 
     @staticmethod
@@ -380,13 +376,24 @@ class LatentSamples:
 
     def __post_init__(self) -> None:
         if self.points.shape[0] != self.z.shape[0]:
-            raise InputError(
-                f"points and z must have the same length, got {self.points.shape[0]}, "
-                f"{self.z.shape[0]}"
+            raise _validate.fail(
+                "z", f"{self.points.shape[0]} latents, one per cloud of points", self.z.shape[0]
             )
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
+
+    def __array__(self, dtype: Any = None, copy: bool | None = None) -> Any:
+        """The (n, N, 3) points as a numpy array, so ``np.asarray(draw)`` works (plots)."""
+        points = self.points.detach()
+        if copy is False and points.device.type != "cpu":
+            raise ValueError("LatentSamples on a GPU cannot become a numpy array without a copy")
+        array = points.cpu().numpy()
+        if dtype is not None and array.dtype != dtype:
+            if copy is False:
+                raise ValueError(f"cannot convert {array.dtype} to {dtype} without a copy")
+            return array.astype(dtype)
+        return array.copy() if copy else array
 
     def _rows(self) -> Tensor:
         if self.rows is not None:
@@ -415,7 +422,7 @@ class LatentSamples:
     def cat(cls, items: Sequence[LatentSamples]) -> LatentSamples:
         """Concatenate draws; the posterior cache is kept only when all share it."""
         if not items:
-            raise InputError("cannot concatenate an empty list of LatentSamples")
+            raise _validate.fail("items", "at least one LatentSamples", items)
         points = torch.cat([i.points for i in items])
         z = torch.cat([i.z for i in items])
         cache = items[0].cache
@@ -466,9 +473,7 @@ class LatentPriorVAE(nn.Module):
         self.vae = vae
         self.vae.requires_grad_(False)
         self.vae.eval()
-        sigma0 = float(vae.sigma_z if sigma is None else sigma)
-        if not (sigma0 > 0 and math.isfinite(sigma0)):
-            raise InputError(f"sigma must be positive and finite, got {sigma}")
+        sigma0 = _validate.positive_real("sigma", vae.sigma_z if sigma is None else sigma)
         dim = vae.latent_dim
         p = next(vae.parameters())
         self.mu = nn.Parameter(torch.zeros(dim, device=p.device, dtype=p.dtype))
@@ -486,9 +491,7 @@ class LatentPriorVAE(nn.Module):
 
     @proxy.setter
     def proxy(self, value: Proxy) -> None:
-        if value not in ("latent", "encoder"):
-            raise InputError(f"proxy must be 'latent' or 'encoder', got {value!r}")
-        self._proxy = value
+        self._proxy = _validate.choice("proxy", value, ("latent", "encoder"))
 
     @property
     def latent_dim(self) -> int:
@@ -540,8 +543,7 @@ class LatentPriorVAE(nn.Module):
             generator: torch RNG (default: the global one).
             encode: fill the posterior cache of the whole draw now (otherwise lazily).
         """
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise InputError(f"n must be a non-negative int, got {n!r}")
+        n = _validate.nonneg_int("n", n)
         z = self.sample_latent(n, generator)
         points = self.decode(z)
         draw = LatentSamples(points, z, PosteriorCache(points, self.latent_dim))
