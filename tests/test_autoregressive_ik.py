@@ -105,19 +105,52 @@ def test_samples_respect_the_limits() -> None:
     assert torch.isfinite(m.log_prob(x, torch.zeros(3))).all()
 
 
+#: Buffers that AutoregressiveIK.load recomputes from the config instead of reading.
+_DERIVED = {"lower", "upper", "cond_center", "cond_scale", "min_std_u"}
+
+
 def test_export_and_load_round_trip(tmp_path) -> None:
     m = _small(dof=3, cond_center=[0.1, 0.2, 0.3])
     path = m.export(tmp_path / "ik.pt", metadata={"note": "x"})
+    # the one weights layout of mace._weights, float16 throughout (no int8)
+    payload = torch.load(path, weights_only=True)
+    assert payload["format"] == "mace-autoregressive-ik/2" and payload["config"] == m.config
+    assert payload["packed"]["int8"] == {}
+    assert all(v.dtype == torch.float16 for v in payload["packed"]["tensors"].values())
     back = AutoregressiveIK.load(path)
-    assert back.metadata == {"note": "x"}
+    assert back.metadata["note"] == "x" and back.metadata["format"] == "mace-autoregressive-ik/2"
+    assert back.config == m.config
+    for name, p in m.state_dict().items():  # the config's buffers are recomputed exactly
+        want = p if name in _DERIVED else p.half().float()
+        torch.testing.assert_close(back.state_dict()[name], want, rtol=0, atol=0)
     x = m.sample(64, torch.zeros(3), generator=torch.Generator().manual_seed(0))
     # float16 storage: close, not equal
     torch.testing.assert_close(
         back.log_prob(x, torch.zeros(3)), m.log_prob(x, torch.zeros(3)), rtol=1e-2, atol=5e-2
     )
     torch.save({"format": "something else"}, tmp_path / "bad.pt")
-    with pytest.raises(mace.InputError, match="path"):
+    with pytest.raises(mace.InputError, match="^path: .* is not a mace autoregressive-ik weights"):
         AutoregressiveIK.load(tmp_path / "bad.pt")
+
+
+def test_version_1_weights_still_load(tmp_path) -> None:
+    # the layout of earlier releases (and of the shipped panda-ik.pt): a float16 state_dict
+    m = _small(dof=3, cond_center=[0.1, 0.2, 0.3])
+    state = {k: v.half() for k, v in m.state_dict().items()}
+    payload = {"format": "mace-autoregressive-ik/1", "config": m.config, "state_dict": state}
+    torch.save(payload, tmp_path / "old.pt")
+    back = AutoregressiveIK.load(tmp_path / "old.pt")
+    assert back.metadata["format"] == "mace-autoregressive-ik/1"
+    for name, p in m.state_dict().items():
+        want = p if name in _DERIVED else p.half().float()
+        torch.testing.assert_close(back.state_dict()[name], want, rtol=0, atol=0)
+    from mace.priors import WEIGHTS_DIR
+
+    assert torch.load(WEIGHTS_DIR / "panda-ik.pt", weights_only=True)["format"] == (
+        "mace-autoregressive-ik/1"
+    )
+    shipped = AutoregressiveIK.load(WEIGHTS_DIR / "panda-ik.pt")
+    assert shipped.dof == 7 and shipped.metadata["iterations_done"] == 2800
 
 
 def test_density_integrates_to_one_in_1d() -> None:
@@ -163,18 +196,22 @@ def test_fit_learns_a_conditional_and_tune_runs() -> None:
 
 def test_bad_arguments() -> None:
     m = _small()
-    with pytest.raises(mace.InputError, match="x"):
+    with pytest.raises(mace.InputError, match=r"^x: expected shape \(n, 3\), got shape \(4, 2\)"):
         m.log_prob(torch.zeros(4, 2))
-    with pytest.raises(mace.InputError, match="target"):
+    with pytest.raises(mace.InputError, match="^target: expected 3 finite numbers"):
         m.set_target([0.0, math.nan, 0.0])
-    with pytest.raises(mace.InputError, match="target"):
+    with pytest.raises(mace.InputError, match=r"^target: expected shape \(3,\) or \(3, 3\)"):
         m.sample(3, torch.zeros(2, 3))
-    with pytest.raises(mace.InputError, match="n"):
+    with pytest.raises(mace.InputError, match="^n: expected an integer ≥ 0, got -1"):
         m.sample(-1)
-    with pytest.raises(mace.InputError, match="upper"):
+    with pytest.raises(mace.InputError, match="^upper: expected finite joint limits > lower"):
         AutoregressiveIK([0.0, 1.0], [1.0, 0.5])
-    with pytest.raises(mace.InputError, match="min_std"):
+    with pytest.raises(mace.InputError, match=r"^upper: expected shape \(2,\) like lower"):
+        AutoregressiveIK([0.0, 1.0], [1.0])
+    with pytest.raises(mace.InputError, match="^min_std: expected a finite number > 0, got 0.0"):
         AutoregressiveIK([0.0], [1.0], min_std=0.0)
+    with pytest.raises(mace.InputError, match="^layers: expected an integer ≥ 0, got -1"):
+        AutoregressiveIK([0.0], [1.0], layers=-1)
     assert m.sample(0).shape == (0, 3)
 
 
@@ -310,12 +347,12 @@ def test_fused_gradient_step_matches_autograd(n: int, monkeypatch) -> None:
     torch.testing.assert_close(m.nll_backward_(x), want.detach(), rtol=1e-5, atol=1e-4)
     for a, p in zip(fused, m.parameters(), strict=True):
         assert float((a - p.grad).norm() / p.grad.norm()) < 1e-4
-    with pytest.raises(mace.InputError, match="x"):
+    with pytest.raises(mace.InputError, match=r"^x: expected shape \(n, 7\), got shape \(3, 2\)"):
         m.nll_backward_(torch.zeros(3, 2))
 
 
 def test_tune_uses_the_fused_step_with_the_same_result() -> None:
-    scene = scenes.open_box()
+    scene = scenes.box()
     task = ReachTask.from_scene(scene)
     prior = AutoregressiveIK.for_robot(scene.robot, hidden=32, layers=2)
     prior.set_target(scene.target)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -87,9 +89,9 @@ def test_sampling_and_a_few_steps_reduce_the_loss(batch):
 
 def test_bad_condition_shape(batch):
     x, c = batch
-    with pytest.raises(mace.InputError, match="^c: "):
+    with pytest.raises(mace.InputError, match=r"^c: expected a condition of shape \(B, 20\)"):
         small().prior(c[:, :7])
-    with pytest.raises(mace.InputError, match="^c: "):
+    with pytest.raises(mace.InputError, match=r"^c: expected one condition, .* got shape"):
         small().sample(c, 2)
     assert np.isfinite(small().sample(c[0], 0).numpy()).all()
 
@@ -110,9 +112,11 @@ def test_export_load_round_trip(tmp_path):
 
 
 def test_training_presets_follow_the_seed():
+    from mace.domains.completion.train import BOXES
+    from mace.domains.grasp.train import AIRPLANES, AIRPLANES_CVAE
     from mace.training import TrainConfig
 
-    a = TrainConfig.preset("airplanes")
+    a = AIRPLANES
     assert (a.dataset, a.sigma_z, a.beta_rec, a.beta_kl, a.lr, a.batch_size) == (
         "airplanes",
         0.2,
@@ -122,15 +126,14 @@ def test_training_presets_follow_the_seed():
         64,
     )
     assert abs(a.rotation - np.pi / 4) < 1e-12 and not a.conditional
-    c = TrainConfig.preset("airplanes-cvae", iterations=7)
-    assert c.conditional and c.lr == 2e-4 and c.beta_kl == 1.0 and c.iterations == 7
-    assert TrainConfig.preset("boxes") == TrainConfig()
-    with pytest.raises(mace.InputError, match="name"):
-        TrainConfig.preset("chairs")
+    assert a.n_train == 4000 and a.iterations == 2000 and a.kl_warmup == 300
+    c = AIRPLANES_CVAE
+    assert c.conditional and c.lr == 2e-4 and c.beta_kl == 1.0 and c.kl_warmup == 0
+    assert BOXES == TrainConfig()
 
 
 def test_train_cvae_on_contacts_lowers_the_loss_and_exports(tmp_path):
-    from mace.training import TrainConfig, train_vae
+    from mace.training import train_vae
 
     model = dict(
         encoder_channels=(16, 32),
@@ -138,8 +141,10 @@ def test_train_cvae_on_contacts_lowers_the_loss_and_exports(tmp_path):
         decoder_channels=(32, 64),
         condition_hidden=(32,),
     )
-    config = TrainConfig.preset(
-        "airplanes-cvae",
+    from mace.domains.grasp.train import AIRPLANES_CVAE
+
+    config = dataclasses.replace(
+        AIRPLANES_CVAE,
         n_train=8,
         n_heldout=4,
         points=128,

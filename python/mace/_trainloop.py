@@ -1,14 +1,19 @@
-"""What the training scripts share: one checkpoint file per run, resume, SIGTERM handling."""
+"""What the training scripts share: one checkpoint file per run, resume, SIGTERM handling,
+the training loop (:func:`run_loop`) and the files written at the end (:func:`finish`)."""
 
 from __future__ import annotations
 
+import json
+import math
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
+from tqdm.auto import tqdm
 
 from mace.errors import InputError
 
@@ -102,4 +107,110 @@ def catch_sigterm() -> tuple[threading.Event, Callable[[], None]]:
     if threading.current_thread() is not threading.main_thread():
         return event, lambda: None
     previous = signal.signal(signal.SIGTERM, lambda *_: event.set())
-    return event, lambda: signal.signal(signal.SIGTERM, previous)
+
+    def restore() -> None:
+        signal.signal(signal.SIGTERM, previous)
+
+    return event, restore
+
+
+def run_loop(
+    run: RunState,
+    step: Callable[[int], Mapping[str, float]],
+    *,
+    iterations: int,
+    desc: str,
+    progress: bool,
+    checkpoint_every_s: float,
+    say: Callable[[str], None],
+    log_every: int = 0,
+    log_line: Callable[[list[dict[str, float]]], str] | None = None,
+    postfix: Callable[[dict[str, float]], Mapping[str, str]] | None = None,
+) -> None:
+    """Run steps ``run.start .. iterations - 1`` (0-based), appending one record per step to
+    ``run.history``, with a progress bar, checkpoints and a clean stop.
+
+    ``step(it)`` does training step ``it`` and returns its values, ``loss`` among them; the
+    record is ``{"iteration": it + 1, **values, "time": run.elapsed}`` (``run.elapsed``
+    counts the time spent in ``step``). A non-finite loss raises ``FloatingPointError``.
+    Every ``log_every`` steps (0: never), ``say`` gets the line ``"it N/iterations  "``,
+    ``log_line(tail)`` and the time per step, where ``tail`` holds the last ``log_every``
+    records; ``log_line`` may add entries to the last one (this step's record), e.g. a
+    held-out estimate. ``postfix(record)`` gives the bar's postfix. A checkpoint is written
+    every ``checkpoint_every_s`` seconds and after the last step.
+
+    Ctrl-C (``KeyboardInterrupt``, also from ``step``) or SIGTERM (which stops after the
+    current step) writes a checkpoint of the steps done and re-raises ``KeyboardInterrupt``.
+    An interrupt from inside ``step`` first puts ``run.generator`` back where the step began,
+    so that a resume draws that step's randomness again (exact unless the optimiser had
+    started to update the weights).
+    """
+    history = run.history
+    bar = tqdm(
+        total=iterations,
+        initial=run.start,
+        disable=not progress,
+        desc=desc,
+        mininterval=5.0,
+        dynamic_ncols=True,
+    )
+    last_ckpt = time.monotonic()
+    terminate, restore_sigterm = catch_sigterm()
+    try:
+        for it in range(run.start, iterations):
+            if terminate.is_set():
+                raise KeyboardInterrupt
+            rng = run.generator.get_state()
+            t0 = time.perf_counter()
+            try:
+                values = step(it)
+            except KeyboardInterrupt:
+                run.generator.set_state(rng)
+                raise
+            run.elapsed += time.perf_counter() - t0
+            rec = {"iteration": it + 1, **values, "time": run.elapsed}
+            if not math.isfinite(rec["loss"]):
+                raise FloatingPointError(f"non-finite loss at iteration {it + 1}: {rec}")
+            history.append(rec)
+            if postfix is not None:
+                bar.set_postfix(postfix(rec), refresh=False)
+            bar.update(1)
+            if log_every and log_line is not None and (it + 1) % log_every == 0:
+                body = log_line(history[-log_every:])
+                say(
+                    f"it {it + 1}/{iterations}  {body}"
+                    f"  {run.elapsed / max(len(history), 1):.3f} s/it"
+                    f"  {run.elapsed / 60:.1f} min"
+                )
+            if time.monotonic() - last_ckpt >= checkpoint_every_s:
+                run.checkpoint(it + 1)
+                last_ckpt = time.monotonic()
+    except KeyboardInterrupt:
+        say(f"interrupted at iteration {len(history)}; writing a checkpoint")
+        run.checkpoint(len(history))
+        raise
+    finally:
+        restore_sigterm()
+        bar.close()
+    run.checkpoint(iterations)
+
+
+def finish(
+    out: Path | None,
+    history: list[dict[str, float]],
+    summary: Mapping[str, Any],
+    export: Callable[[Path], Path] | None,
+    say: Callable[[str], None],
+    what: str = "weights",
+) -> None:
+    """The end of a run in ``out`` (None: nothing): write ``history.json`` (the records) and
+    ``summary.json`` (``summary``, indented), then ``export(out)`` (None: no export), which
+    writes the weights file into ``out`` and returns its path; ``say`` reports it as
+    ``"exported <what> to <path> (<size> MB)"``."""
+    if out is None:
+        return
+    (out / "history.json").write_text(json.dumps(history))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if export is not None:
+        path = export(out)
+        say(f"exported {what} to {path} ({path.stat().st_size / 1e6:.2f} MB)")

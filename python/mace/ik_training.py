@@ -25,7 +25,6 @@ distribution over the limits: −10.9). The run is written down in
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from collections.abc import Callable
@@ -37,8 +36,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from mace._trainloop import RunState, catch_sigterm, prepare_run
-from mace.errors import InputError
+from mace import _validate
+from mace._trainloop import RunState, finish, prepare_run, run_loop
 from mace.models.autoregressive import AutoregressiveIK, ik_training_data
 from mace.robots import Panda
 
@@ -93,22 +92,17 @@ class IKTrainConfig:
     log_every: int = 250
 
     def validate(self) -> None:
+        """Raise :class:`~mace.InputError` on a setting that cannot work."""
         for name in ("n_train", "batch_size", "iterations", "hidden", "components"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InputError(f"{name}: expected a positive integer, got {v!r}")
+            _validate.positive_int(name, getattr(self, name))
         for name in ("n_heldout", "warmup", "layers", "log_every"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InputError(f"{name}: expected an integer ≥ 0, got {v!r}")
+            _validate.nonneg_int(name, getattr(self, name))
         for name in ("lr", "reach", "checkpoint_every_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InputError(f"{name}: expected a positive number, got {v!r}")
-        if not 0 < self.final_lr_fraction <= 1:
-            raise InputError(
-                f"final_lr_fraction: expected a number in (0, 1], got {self.final_lr_fraction!r}"
-            )
+            _validate.positive_real(name, getattr(self, name))
+        _validate.real_in("final_lr_fraction", self.final_lr_fraction, 0, 1, lo_open=True)
+        _validate.seed("seed", self.seed)
+        if self.threads is not None:
+            _validate.positive_int("threads", self.threads)
 
 
 @dataclass
@@ -202,66 +196,43 @@ def train_ik(
     run = RunState(ckpt_path, model, opt, gen, dataclasses.asdict(config))
     if resume:
         run.resume(_RESUME_FIELDS, {}, say)
-    history, start = run.history, run.start
-    checkpoint = run.checkpoint
 
     n = len(q)
     probe = slice(0, min(8192, len(qh)))
-    last_ckpt = time.monotonic()
-    bar = tqdm(
-        total=config.iterations,
-        initial=start,
-        disable=not progress,
+
+    def step(it: int) -> dict[str, float]:
+        lr = learning_rate(config, it)
+        for group in opt.param_groups:
+            group["lr"] = lr
+        idx = torch.randint(n, (config.batch_size,), generator=gen)
+        loss = -model.log_prob(q[idx], ee[idx]).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return {"loss": loss.item(), "lr": lr}
+
+    def log_line(tail: list[dict[str, float]]) -> str:
+        rec = tail[-1]
+        if len(qh):
+            rec["heldout_ll"] = heldout_log_likelihood(model, qh[probe], eh[probe])
+        return (
+            f"nll {np.mean([h['loss'] for h in tail]):.4f}"
+            f"  held-out ll {rec.get('heldout_ll', math.nan):.4f}  lr {rec['lr']:.2e}"
+        )
+
+    run_loop(
+        run,
+        step,
+        iterations=config.iterations,
         desc="train panda-ik",
-        mininterval=5.0,
-        dynamic_ncols=True,
+        progress=progress,
+        checkpoint_every_s=config.checkpoint_every_s,
+        say=say,
+        log_every=config.log_every,
+        log_line=log_line,
+        postfix=lambda r: {"nll": f"{r['loss']:.3f}"},
     )
-    terminate, restore_sigterm = catch_sigterm()
-    it = start
-    try:
-        for it in range(start, config.iterations):
-            if terminate.is_set():
-                raise KeyboardInterrupt
-            t1 = time.perf_counter()
-            lr = learning_rate(config, it)
-            for group in opt.param_groups:
-                group["lr"] = lr
-            idx = torch.randint(n, (config.batch_size,), generator=gen)
-            loss = -model.log_prob(q[idx], ee[idx]).mean()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            run.elapsed += time.perf_counter() - t1
-            rec = {"iteration": it + 1, "loss": loss.item(), "lr": lr, "time": run.elapsed}
-            if not math.isfinite(rec["loss"]):
-                raise FloatingPointError(f"non-finite loss at iteration {it + 1}: {rec}")
-            if config.log_every and (it + 1) % config.log_every == 0:
-                if len(qh):
-                    rec["heldout_ll"] = heldout_log_likelihood(model, qh[probe], eh[probe])
-                tail = history[-config.log_every + 1 :] + [rec]
-                say(
-                    f"it {it + 1}/{config.iterations}  nll {np.mean([h['loss'] for h in tail]):.4f}"
-                    f"  held-out ll {rec.get('heldout_ll', math.nan):.4f}  lr {lr:.2e}"
-                    f"  {run.elapsed / max(len(history) + 1, 1):.3f} s/it"
-                    f"  {run.elapsed / 60:.1f} min"
-                )
-            history.append(rec)
-            bar.set_postfix(nll=f"{rec['loss']:.3f}", refresh=False)
-            bar.update(1)
-            if time.monotonic() - last_ckpt >= config.checkpoint_every_s:
-                checkpoint(it + 1)
-                last_ckpt = time.monotonic()
-        it = config.iterations
-    except KeyboardInterrupt:
-        it = len(history)
-        say(f"interrupted at iteration {it}; writing a checkpoint")
-        checkpoint(it)
-        bar.close()
-        raise
-    finally:
-        restore_sigterm()
-    bar.close()
-    checkpoint(it)
+    history = run.history
 
     model.eval()
     held = heldout_log_likelihood(model, qh, eh) if len(qh) else None
@@ -274,32 +245,27 @@ def train_ik(
         train_time_s=run.elapsed,
         out_dir=out,
     )
-    if out is not None:
-        (out / "history.json").write_text(json.dumps(history))
-        summary = {
-            "iterations": len(history),
-            "pairs_seen": len(history) * config.batch_size,
-            "final_loss": result.final_loss,
-            "heldout_log_likelihood": held,
-            "train_time_s": run.elapsed,
-            "data_time_s": data_s,
-            "s_per_iteration": run.elapsed / max(len(history), 1),
-            "config": dataclasses.asdict(config),
-        }
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
-        if export_name is not None:
-            path = model.export(
-                out / export_name,
-                metadata={
-                    "robot": "panda (pybullet_data franka_panda/panda.urdf), base at origin",
-                    "train": dataclasses.asdict(config),
-                    "iterations_done": len(history),
-                    "final_loss": result.final_loss,
-                    "heldout_log_likelihood": held,
-                    "train_time_s": run.elapsed,
-                },
-            )
-            say(f"exported float16 weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    summary = {
+        "iterations": len(history),
+        "pairs_seen": len(history) * config.batch_size,
+        "final_loss": result.final_loss,
+        "heldout_log_likelihood": held,
+        "train_time_s": run.elapsed,
+        "data_time_s": data_s,
+        "s_per_iteration": run.elapsed / max(len(history), 1),
+        "config": dataclasses.asdict(config),
+    }
+    metadata = {
+        "robot": "panda (pybullet_data franka_panda/panda.urdf), base at origin",
+        "train": dataclasses.asdict(config),
+        "iterations_done": len(history),
+        "final_loss": result.final_loss,
+        "heldout_log_likelihood": held,
+        "train_time_s": run.elapsed,
+    }
+    name = export_name
+    export = None if name is None else lambda folder: model.export(folder / name, metadata=metadata)
+    finish(out, history, summary, export, say, what="float16 weights")
     return result
 
 

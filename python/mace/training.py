@@ -22,16 +22,16 @@ Reproduce the shipped weights with ``mace train boxes --out runs/boxes`` (defaul
 settings; ``--resume`` continues an interrupted run on the same random stream, so the result
 matches an uninterrupted run).
 
-The grasping domain's presets are :meth:`TrainConfig.preset` ``("airplanes")`` and
-``("airplanes-cvae")`` (see ``scripts/airplanes_training.md``).
+The shipped priors' settings live with their domains: ``mace.domains.completion.train.BOXES``,
+``mace.domains.grasp.train.AIRPLANES`` and ``AIRPLANES_CVAE`` (see
+``scripts/airplanes_training.md``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import time
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,24 +42,16 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from mace._trainloop import RunState, catch_sigterm, prepare_run
+from mace import _validate
+from mace._trainloop import RunState, finish, prepare_run, run_loop
 from mace.data import airplanes, boxes
-from mace.errors import InputError
-from mace.models.cvae import ContactCVAE
-from mace.models.vae import PointCloudVAE, chamfer_distance
+from mace.models.cvae import ContactCVAE, CVAELoss
+from mace.models.vae import PointCloudVAE, VAELoss, chamfer_distance
 
 #: Iterations of the shipped "boxes" prior (fits in about an hour on 2 CPU cores).
 BOXES_ITERATIONS = 8368
-#: Iterations of the shipped "airplanes" prior and of the "airplanes-cvae" baseline.
-AIRPLANES_ITERATIONS = 2000
-#: KL warm-up steps of the airplanes VAE (see :attr:`TrainConfig.kl_warmup`).
-AIRPLANES_KL_WARMUP = 300
-#: Procedural airplanes in the grasping domain's training set (ShapeNet has 4045 airplanes).
-AIRPLANES_TRAIN = 4000
-
-#: The datasets :func:`train_vae` generates and the presets of :meth:`TrainConfig.preset`.
+#: The datasets :func:`train_vae` generates.
 DATASETS = ("boxes", "airplanes")
-PRESETS = ("boxes", "airplanes", "airplanes-cvae")
 
 #: Config fields that must match for ``resume`` to continue a run.
 _RESUME_FIELDS = (
@@ -139,55 +131,26 @@ class TrainConfig:
     radius: float = 0.04
     kl_warmup: int = 0
 
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> TrainConfig:
-        """The shipped settings of prior ``name`` (one of :data:`PRESETS`), then ``overrides``.
-
-        - ``"boxes"``: the defaults (completion, seed appendix C).
-        - ``"airplanes"``: seed appendix A — σ_z 0.2, β_rec 50, β_KL 1, Adam 5e-4, batch 64,
-          z rotation ±π/4, on :data:`AIRPLANES_TRAIN` procedural airplanes.
-        - ``"airplanes-cvae"``: the CVAE baseline — the same but β_KL 1 and Adam 2e-4
-          (seed: "mostly trained with the same hyperparameters"), conditioned on the
-          default finger layout's contacts.
-        """
-        if name not in PRESETS:
-            raise InputError(f"name: expected one of {PRESETS}, got {name!r}")
-        settings: dict[str, Any] = {}
-        if name.startswith("airplanes"):
-            settings = dict(
-                dataset="airplanes",
-                n_train=AIRPLANES_TRAIN,
-                sigma_z=0.2,
-                beta_rec=50.0,
-                beta_kl=1.0,
-                lr=5e-4,
-                rotation=math.pi / 4,
-                iterations=AIRPLANES_ITERATIONS,
-            )
-            if name == "airplanes":
-                settings["kl_warmup"] = AIRPLANES_KL_WARMUP
-                settings["model"] = {"encoder_norm": "batch"}
-        if name == "airplanes-cvae":
-            settings.update(lr=2e-4, conditional=True)
-        settings.update(overrides)
-        return cls(**settings)
-
     def validate(self) -> None:
-        """Raise :class:`InputError` on a setting that cannot work."""
-        if self.dataset not in DATASETS:
-            raise InputError(f"dataset must be one of {DATASETS}, got {self.dataset!r}")
-        if not (self.radius > 0 and math.isfinite(self.radius)):
-            raise InputError(f"radius must be positive, got {self.radius}")
+        """Raise :class:`~mace.InputError` on a setting that cannot work."""
+        _validate.choice("dataset", self.dataset, DATASETS)
+        _validate.positive_real("radius", self.radius)
         for name in ("n_train", "points", "latent_dim", "batch_size"):
-            if getattr(self, name) < 1:
-                raise InputError(f"{name} must be >= 1, got {getattr(self, name)}")
+            _validate.positive_int(name, getattr(self, name))
         for name in ("n_heldout", "iterations", "log_every", "kl_warmup"):
-            if getattr(self, name) < 0:
-                raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.encoder_points is not None and self.encoder_points < 1:
-            raise InputError(f"encoder_points must be >= 1 or None, got {self.encoder_points}")
-        if not (self.lr > 0 and self.sigma_z > 0):
-            raise InputError("lr and sigma_z must be positive")
+            _validate.nonneg_int(name, getattr(self, name))
+        ep = self.encoder_points
+        if ep is not None and (
+            isinstance(ep, bool) or not isinstance(ep, numbers.Integral) or ep < 1
+        ):
+            raise _validate.fail("encoder_points", "an integer ≥ 1 or None", ep)
+        for name in ("lr", "sigma_z"):
+            _validate.positive_real(name, getattr(self, name))
+        for name in ("beta_rec", "beta_kl", "rotation"):
+            _validate.nonneg_real(name, getattr(self, name))
+        _validate.seed("seed", self.seed)
+        if self.threads is not None:
+            _validate.positive_int("threads", self.threads)
 
 
 @dataclass
@@ -336,7 +299,7 @@ def train_vae(
         heldout = gen_held if heldout is None else heldout
     data = torch.as_tensor(data, dtype=torch.float32)
     if data.ndim != 3 or data.shape[-1] != 3 or len(data) == 0:
-        raise InputError(f"data must have shape (n>0, N, 3), got {tuple(data.shape)}")
+        raise _validate.fail_shape("data", "shape (n>0, N, 3)", data.shape)
 
     torch.manual_seed(config.seed)
     condition = _Conditioner(config) if config.conditional else None
@@ -360,95 +323,63 @@ def train_vae(
     run = RunState(ckpt_path, model, opt, gen, dataclasses.asdict(config))
     if resume:  # defaults stand in for fields that older checkpoints lack
         run.resume(_RESUME_FIELDS, dataclasses.asdict(TrainConfig()), say)
-    history, start = run.history, run.start
-    checkpoint = run.checkpoint
 
     model.train()
     n = len(data)
     enc_points = config.encoder_points or data.shape[1]
-    last_ckpt = time.monotonic()
-    bar = tqdm(
-        total=config.iterations,
-        initial=start,
-        disable=not progress,
-        desc="train vae",
-        mininterval=5.0,
-        dynamic_ncols=True,
-    )
-    it = start
-    # SIGTERM stops the run after the current step with a checkpoint, like Ctrl-C.
-    terminate, restore_sigterm = catch_sigterm()
-    try:
-        for it in range(start, config.iterations):
-            if terminate.is_set():
-                raise KeyboardInterrupt
-            t0 = time.perf_counter()
-            idx = torch.randint(n, (config.batch_size,), generator=gen)
-            angle = (torch.rand(config.batch_size, generator=gen) * 2 - 1) * config.rotation
-            x = rotate_z(data[idx], angle)
-            x_in = random_point_subset(x, enc_points, gen)
-            beta_kl, noise = config.beta_kl, 1.0
-            if config.kl_warmup > 0:
-                noise = min(1.0, max(0.0, it / config.kl_warmup - 1.0))
-                beta_kl *= noise
-            if condition is not None:
-                terms = model.loss(
-                    x_in,
-                    condition(x),
-                    x,
-                    beta_rec=config.beta_rec,
-                    beta_kl=beta_kl,
-                    generator=gen,
-                )
-            else:
-                terms = model.loss(
-                    x_in, x, beta_rec=config.beta_rec, beta_kl=beta_kl, generator=gen, noise=noise
-                )
-            opt.zero_grad(set_to_none=True)
-            terms.loss.backward()
-            opt.step()
-            run.elapsed += time.perf_counter() - t0
-            rec = {
-                "iteration": it + 1,
-                "loss": terms.loss.detach().item(),
-                "rec": terms.rec.detach().item(),
-                "kl": terms.kl.detach().item(),
-                "time": run.elapsed,
-            }
-            if not math.isfinite(rec["loss"]):
-                raise FloatingPointError(f"non-finite loss at iteration {it + 1}: {rec}")
-            history.append(rec)
-            bar.set_postfix(
-                loss=f"{rec['loss']:.3f}",
-                rec=f"{rec['rec']:.3f}",
-                kl=f"{rec['kl']:.1f}",
-                refresh=False,
+
+    def step(it: int) -> dict[str, float]:
+        idx = torch.randint(n, (config.batch_size,), generator=gen)
+        angle = (torch.rand(config.batch_size, generator=gen) * 2 - 1) * config.rotation
+        x = rotate_z(data[idx], angle)
+        x_in = random_point_subset(x, enc_points, gen)
+        beta_kl, noise = config.beta_kl, 1.0
+        if config.kl_warmup > 0:
+            noise = min(1.0, max(0.0, it / config.kl_warmup - 1.0))
+            beta_kl *= noise
+        terms: VAELoss | CVAELoss
+        if isinstance(model, ContactCVAE):
+            assert condition is not None
+            terms = model.loss(
+                x_in, condition(x), x, beta_rec=config.beta_rec, beta_kl=beta_kl, generator=gen
             )
-            bar.update(1)
-            if config.log_every and (it + 1) % config.log_every == 0:
-                tail = history[-config.log_every :]
-                mean_loss = np.mean([h["loss"] for h in tail])
-                say(
-                    f"it {it + 1}/{config.iterations}  loss {mean_loss:.4f}"
-                    f"  rec {np.mean([h['rec'] for h in tail]):.4f}"
-                    f"  kl {np.mean([h['kl'] for h in tail]):.2f}"
-                    f"  {run.elapsed / max(len(history), 1):.3f} s/it"
-                    f"  {run.elapsed / 60:.1f} min"
-                )
-            if time.monotonic() - last_ckpt >= config.checkpoint_every_s:
-                checkpoint(it + 1)
-                last_ckpt = time.monotonic()
-        it = config.iterations
-    except KeyboardInterrupt:
-        say(f"interrupted at iteration {len(history)}; writing a checkpoint")
-        it = len(history)
-        checkpoint(it)
-        bar.close()
-        raise
-    finally:
-        restore_sigterm()
-    bar.close()
-    checkpoint(it)
+        else:
+            terms = model.loss(
+                x_in, x, beta_rec=config.beta_rec, beta_kl=beta_kl, generator=gen, noise=noise
+            )
+        opt.zero_grad(set_to_none=True)
+        terms.loss.backward()
+        opt.step()
+        return {
+            "loss": terms.loss.detach().item(),
+            "rec": terms.rec.detach().item(),
+            "kl": terms.kl.detach().item(),
+        }
+
+    def log_line(tail: list[dict[str, float]]) -> str:
+        return (
+            f"loss {np.mean([h['loss'] for h in tail]):.4f}"
+            f"  rec {np.mean([h['rec'] for h in tail]):.4f}"
+            f"  kl {np.mean([h['kl'] for h in tail]):.2f}"
+        )
+
+    run_loop(
+        run,
+        step,
+        iterations=config.iterations,
+        desc="train vae",
+        progress=progress,
+        checkpoint_every_s=config.checkpoint_every_s,
+        say=say,
+        log_every=config.log_every,
+        log_line=log_line,
+        postfix=lambda r: {
+            "loss": f"{r['loss']:.3f}",
+            "rec": f"{r['rec']:.3f}",
+            "kl": f"{r['kl']:.1f}",
+        },
+    )
+    history = run.history
 
     model.eval()
     held = None
@@ -462,42 +393,33 @@ def train_vae(
     result = TrainResult(
         model=model, history=history, heldout_chamfer=held, train_time_s=run.elapsed, out_dir=out
     )
-    if out is not None:
-        (out / "history.json").write_text(json.dumps(history))
-        summary = {
-            "iterations": len(history),
-            "final_loss": result.final_loss,
-            "heldout_chamfer": held,
-            "train_time_s": run.elapsed,
-            "s_per_iteration": run.elapsed / max(len(history), 1),
-            "config": dataclasses.asdict(config),
-        }
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
-        if export_name == "auto":
-            export_name = f"{config.dataset}{'-cvae' if config.conditional else ''}.pt"
-        if export_name is not None:
-            path = model.export(
-                out / export_name,
-                metadata={
-                    "dataset": config.dataset,
-                    "train": dataclasses.asdict(config),
-                    "iterations_done": len(history),
-                    "final_loss": result.final_loss,
-                    "heldout_chamfer": held,
-                    "train_time_s": run.elapsed,
-                },
-            )
-            say(f"exported weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    if export_name == "auto":
+        export_name = f"{config.dataset}{'-cvae' if config.conditional else ''}.pt"
+    summary = {
+        "iterations": len(history),
+        "final_loss": result.final_loss,
+        "heldout_chamfer": held,
+        "train_time_s": run.elapsed,
+        "s_per_iteration": run.elapsed / max(len(history), 1),
+        "config": dataclasses.asdict(config),
+    }
+    metadata = {
+        "dataset": config.dataset,
+        "train": dataclasses.asdict(config),
+        "iterations_done": len(history),
+        "final_loss": result.final_loss,
+        "heldout_chamfer": held,
+        "train_time_s": run.elapsed,
+    }
+    name = export_name
+    export = None if name is None else lambda folder: model.export(folder / name, metadata=metadata)
+    finish(out, history, summary, export, say)
     return result
 
 
 __all__ = [
-    "AIRPLANES_ITERATIONS",
-    "AIRPLANES_KL_WARMUP",
-    "AIRPLANES_TRAIN",
     "BOXES_ITERATIONS",
     "DATASETS",
-    "PRESETS",
     "TrainConfig",
     "TrainResult",
     "heldout_chamfer",

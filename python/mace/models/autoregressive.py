@@ -40,24 +40,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
-from mace import _core
+from mace import _core, _validate
+from mace._weights import FORMAT_VERSION, read_weights, save_weights
 from mace.errors import InputError
 
 if TYPE_CHECKING:
     from mace.robots import UrdfRobot
 
-__all__ = ["WEIGHTS_FORMAT", "AutoregressiveIK", "StackedMLP", "ik_training_data"]
+__all__ = ["WEIGHTS_FORMAT", "WEIGHTS_KIND", "AutoregressiveIK", "StackedMLP", "ik_training_data"]
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
-#: Format tag of the exported weight files (:meth:`AutoregressiveIK.export`).
-WEIGHTS_FORMAT = "mace-autoregressive-ik/1"
+#: Kind tag of the exported weight files (:meth:`AutoregressiveIK.export`, written by
+#: :func:`mace._weights.save_weights`).
+WEIGHTS_KIND = "autoregressive-ik"
+#: Format tag of the files :meth:`AutoregressiveIK.export` writes (the shipped
+#: ``panda-ik.pt`` is version 1, which :meth:`AutoregressiveIK.load` reads too).
+WEIGHTS_FORMAT = f"mace-{WEIGHTS_KIND}/{FORMAT_VERSION}"
 
 #: Batches of at least this many rows take the Rust log-likelihood (and gradient); smaller
 #: ones stay in torch, whose small matrix products and autograd were as fast or faster in
@@ -206,33 +212,28 @@ class AutoregressiveIK(nn.Module):
             hi32 = np.where(hi32 > hi64, np.nextafter(hi32, np.float32(-np.inf)), hi32)
         lo = torch.as_tensor(np.asarray(lo32, dtype=np.float32))
         hi = torch.as_tensor(np.asarray(hi32, dtype=np.float32))
-        if lo.ndim != 1 or lo.shape != hi.shape or lo.numel() == 0:
-            raise InputError("upper: lower and upper must be 1-D of the same length")
-        if not bool(torch.isfinite(lo).all() & torch.isfinite(hi).all() & (hi > lo).all()):
-            raise InputError("upper: joint limits must be finite with upper > lower")
-        for name, v in (("cond_dim", cond_dim), ("components", components), ("hidden", hidden)):
-            if not isinstance(v, int) or v < 1:
-                raise InputError(f"{name}: expected a positive integer, got {v!r}")
-        if not isinstance(layers, int) or layers < 0:
-            raise InputError(f"layers: expected an integer ≥ 0, got {layers!r}")
-        if not (math.isfinite(cond_scale) and cond_scale > 0):
-            raise InputError(f"cond_scale: expected a positive number, got {cond_scale!r}")
-        for name, r in (("min_std", min_std), ("mean_range", mean_range)):
-            if (
-                isinstance(r, bool)
-                or not isinstance(r, (int, float))
-                or not (math.isfinite(r) and r > 0)
-            ):
-                raise InputError(f"{name}: expected a positive number, got {r!r}")
+        if lo.ndim != 1 or lo.numel() == 0:
+            raise _validate.fail_shape("lower", "a non-empty 1-D array", lo.shape)
+        if hi.shape != lo.shape:
+            raise _validate.fail_shape("upper", f"shape {tuple(lo.shape)} like lower", hi.shape)
+        if not bool(torch.isfinite(lo).all()):
+            raise _validate.fail("lower", "finite joint limits", lo64.tolist())
+        if not bool(torch.isfinite(hi).all() & (hi > lo).all()):
+            raise _validate.fail("upper", "finite joint limits > lower", hi64.tolist())
+        cond_dim = _validate.positive_int("cond_dim", cond_dim)
+        components = _validate.positive_int("components", components)
+        hidden = _validate.positive_int("hidden", hidden)
+        layers = _validate.nonneg_int("layers", layers)
+        cond_scale = _validate.positive_real("cond_scale", cond_scale)
+        min_std = _validate.positive_real("min_std", min_std)
+        mean_range = _validate.positive_real("mean_range", mean_range)
         center = (
             torch.zeros(cond_dim)
             if cond_center is None
             else torch.as_tensor(np.asarray(cond_center, dtype=np.float64), dtype=torch.float32)
         )
         if center.shape != (cond_dim,):
-            raise InputError(
-                f"cond_center: expected shape ({cond_dim},), got {tuple(center.shape)}"
-            )
+            raise _validate.fail_shape("cond_center", f"shape ({cond_dim},)", center.shape)
         self.dof = int(lo.numel())
         self.cond_dim = cond_dim
         self.components = components
@@ -274,9 +275,7 @@ class AutoregressiveIK(nn.Module):
 
     def set_target(self, target: Sequence[float] | np.ndarray | Tensor) -> AutoregressiveIK:
         """Condition ``sample(n)`` / ``log_prob(x)`` on ``target`` ``(cond_dim,)``; returns self."""
-        t = torch.as_tensor(np.array(target, dtype=np.float64), dtype=torch.float32)
-        if t.shape != (self.cond_dim,) or not bool(torch.isfinite(t).all()):
-            raise InputError(f"target: expected {self.cond_dim} finite numbers, got {target!r}")
+        t = torch.from_numpy(_validate.vector("target", target, self.cond_dim).astype(np.float32))
         self.target.copy_(t.to(self.target.device))
         return self
 
@@ -288,9 +287,8 @@ class AutoregressiveIK(nn.Module):
             if c.shape == (self.cond_dim,):
                 c = c.expand(n, self.cond_dim)
             if c.shape != (n, self.cond_dim):
-                raise InputError(
-                    f"target: expected shape ({self.cond_dim},) or ({n}, {self.cond_dim}), "
-                    f"got {tuple(c.shape)}"
+                raise _validate.fail_shape(
+                    "target", f"shape ({self.cond_dim},) or ({n}, {self.cond_dim})", c.shape
                 )
         return (c - self.cond_center) / self.cond_scale
 
@@ -372,9 +370,10 @@ class AutoregressiveIK(nn.Module):
     def _inputs(self, x: Tensor, target: Tensor | None) -> tuple[Tensor, Tensor]:
         """Normalised joints ``u`` and condition ``(n, cond_dim)`` of configurations ``x``
         ``(n, dof)`` (checked; moved to the model's device in float32)."""
-        if not isinstance(x, Tensor) or x.ndim != 2 or x.shape[1] != self.dof:
-            shape = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-            raise InputError(f"x: expected a tensor of shape (n, {self.dof}), got {shape}")
+        if not isinstance(x, Tensor):
+            raise _validate.fail("x", f"a tensor of shape (n, {self.dof})", type(x))
+        if x.ndim != 2 or x.shape[1] != self.dof:
+            raise _validate.fail_shape("x", f"shape (n, {self.dof})", x.shape)
         x = x.to(device=self.lower.device, dtype=torch.float32)
         return self._normalise(x), self._condition(target, x.shape[0])
 
@@ -402,8 +401,7 @@ class AutoregressiveIK(nn.Module):
     ) -> Tensor:
         """``n`` configurations ``(n, dof)`` drawn from ``p(q | target)``, clipped to the
         joint limits (see the module docstring)."""
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise InputError(f"n: expected an integer ≥ 0, got {n!r}")
+        n = _validate.nonneg_int("n", n)
         with torch.no_grad():
             return self._sample(n, target, generator)
 
@@ -460,36 +458,29 @@ class AutoregressiveIK(nn.Module):
         """A fresh (untrained) model from :attr:`config`."""
         return cls(**config)
 
-    def export(self, path: Any, metadata: dict[str, Any] | None = None) -> Any:
-        """Write compact float16 weights plus the config (format :data:`WEIGHTS_FORMAT`);
-        read back with :meth:`load`. Returns the path."""
-        from pathlib import Path
+    def export(
+        self,
+        path: str | Path,
+        metadata: dict[str, Any] | None = None,
+        *,
+        int8: bool = False,
+    ) -> Path:
+        """Write compact weights plus the config (format ``mace-autoregressive-ik/2``, see
+        :mod:`mace._weights`); read back with :meth:`load`. Returns the path.
 
-        state = {
-            k: (v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu())
-            for k, v in self.state_dict().items()
-        }
-        payload = {
-            "format": WEIGHTS_FORMAT,
-            "config": self.config,
-            "state_dict": state,
-            "metadata": dict(metadata or {}),
-        }
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save(payload, path)
-        return path
+        Float16 by default: the stacked per-joint weights are 3-D, which ``int8`` (a flag of
+        :func:`~mace._weights.save_weights`, for 2-D matrices) would not touch anyway.
+        """
+        return save_weights(path, WEIGHTS_KIND, self.config, self.state_dict(), metadata, int8=int8)
 
     @classmethod
-    def load(cls, path: Any) -> AutoregressiveIK:
-        """A model from a file written by :meth:`export` (weights back in float32;
-        ``metadata`` attribute set from the file)."""
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
-            raise InputError(f"path: {path} is not a mace autoregressive-IK weights file")
-        m = cls.from_config(payload["config"])
-        raw = payload["state_dict"]
-        state = {k: v.float() if v.is_floating_point() else v for k, v in raw.items()}
+    def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> AutoregressiveIK:
+        """A model from a file written by :meth:`export` (or an earlier release's
+        ``mace-autoregressive-ik/1`` file, like the shipped prior's), weights back in float32;
+        the ``metadata`` attribute is the file's metadata (with ``format`` and
+        ``mace_version``)."""
+        config, state, metadata = read_weights(path, WEIGHTS_KIND, map_location)
+        m = cls.from_config(config)
         # the buffers that derive from the config are recomputed in float32, not read back
         derived = {"lower", "upper", "cond_center", "cond_scale", "min_std_u"}
         for k in derived:
@@ -500,7 +491,7 @@ class AutoregressiveIK(nn.Module):
                 f"path: {path} does not match its config (missing "
                 f"{sorted(set(res.missing_keys) - derived)}, unexpected {res.unexpected_keys})"
             )
-        m.metadata = dict(payload.get("metadata", {}))
+        m.metadata = metadata
         return m
 
     # ------------------------------------------------------------ training
@@ -519,10 +510,10 @@ class AutoregressiveIK(nn.Module):
         qt = torch.as_tensor(q, dtype=torch.float32, device=self.lower.device)
         tt = torch.as_tensor(targets, dtype=torch.float32, device=self.lower.device)
         if qt.ndim != 2 or qt.shape[1] != self.dof:
-            raise InputError(f"q: expected shape (N, {self.dof}), got {tuple(qt.shape)}")
+            raise _validate.fail_shape("q", f"shape (N, {self.dof})", qt.shape)
         if tt.shape != (qt.shape[0], self.cond_dim):
-            raise InputError(
-                f"targets: expected shape ({qt.shape[0]}, {self.cond_dim}), got {tuple(tt.shape)}"
+            raise _validate.fail_shape(
+                "targets", f"shape ({qt.shape[0]}, {self.cond_dim})", tt.shape
             )
         gen = torch.Generator(device="cpu").manual_seed(seed)
         opt = torch.optim.Adam(self.parameters(), lr=lr)
