@@ -14,4 +14,24 @@ class SimulationError(RuntimeError):
     """A simulator / task returned scores that cannot be used (NaN, inf, outside [0, 1])."""
 
 
-__all__ = ["InputError", "SimulationError"]
+class ObservationError(InputError):
+    """An observation file (a cloud, contacts, a scene) is missing, unreadable or malformed.
+
+    Raised by the readers of :mod:`mace.data.io`. The message names the file, then the field,
+    then what was expected and what was found::
+
+        scene.yaml: boxes[1].size: expected 3 finite numbers, got [0.1, 0.2]
+
+    (file-level problems — a missing file, a file that is not JSON — have no field). The file
+    and the field are also kept as ``path`` and ``field`` (``field`` is None for file-level
+    problems). A subclass of :class:`InputError`, so ``except mace.InputError`` (or
+    ``ValueError``) catches it too.
+    """
+
+    def __init__(self, message: str, path: str | None = None, field: str | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.field = field
+
+
+__all__ = ["InputError", "ObservationError", "SimulationError"]

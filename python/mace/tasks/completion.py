@@ -13,19 +13,29 @@ term rewards covering the observation, the sample → observed term penalises a 
 side holds points the observation does not have (a box too large on the visible side). With
 ``one_sided=True`` only the observed → sample term is kept (coverage only; more forgiving of
 extra points, e.g. when the observation is noisy or sparser than the samples).
+
+Without a plane. A real scan (``mace infer``, :func:`mace.data.read_cloud`) comes without
+the plane that hid the rest of the object. With ``plane=None`` nothing is cut: the score is
+the one-sided Chamfer from the observation to the whole, unmasked sample::
+
+    S(x, o) = exp(−τ · CD_k^{o→x}),   CD_k^{o→x} = (1/k) Σ_{q∈o} Σ_{p∈kNN_x(q)} ‖q − p‖²
+
+(``chamfer_k(samples, partial, k, one_sided=True)``): every observed point must be explained
+by the sample; the parts of the sample the sensor did not see cost nothing, whichever they
+are. The symmetric form would need to know which side was visible, so it is refused
+without a plane.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from mace import _validate
 from mace.data.boxes import Plane, random_cut
-from mace.errors import InputError
 from mace.scoring import chamfer_k
 
 
@@ -35,13 +45,11 @@ def _as_points(x: Any) -> Tensor:
     if isinstance(pts, np.ndarray):
         pts = torch.from_numpy(pts)
     if not isinstance(pts, Tensor):
-        raise InputError(
-            f"x must be a tensor (n, N, 3) or an object with .points, got {type(x).__name__}"
-        )
+        raise _validate.fail("x", "a tensor (n, N, 3) or an object with .points", type(x).__name__)
     if pts.ndim == 2 and pts.shape[-1] == 3:
         pts = pts[None]
     if pts.ndim != 3 or pts.shape[-1] != 3:
-        raise InputError(f"x must have shape (n, N, 3), got {tuple(pts.shape)}")
+        raise _validate.fail("x", "shape (n, N, 3)", tuple(pts.shape))
     return pts
 
 
@@ -50,10 +58,15 @@ class CompletionTask:
 
     Args:
         partial: (M, 3) observed partial cloud (numpy or torch), finite, M >= k.
-        plane: the :class:`mace.data.Plane` of the cut (kept side: ``plane.keep``).
+        plane: the :class:`mace.data.Plane` of the cut (kept side: ``plane.keep``), or None
+            for an observation without one (a real scan): then the whole sample is compared,
+            with the one-sided Chamfer from the observation to the sample,
+            S = exp(−τ · CD_k(observed → sample)) (see the module doc).
         k: neighbours of the k-wise Chamfer distance (seed: 5).
         tau: temperature τ > 0 of the score (seed: 0.1).
         one_sided: keep only the observed → sample Chamfer term (see the module doc).
+            Default (None): False with a plane, True without; without a plane only True is
+            accepted.
 
     ``score(x)`` takes a tensor (n, N, 3) or any object with ``.points`` (e.g. a
     :class:`mace.models.LatentSamples` draw) and returns (n,) float32 scores in [0, 1]; a
@@ -63,42 +76,47 @@ class CompletionTask:
     def __init__(
         self,
         partial: Any,
-        plane: Plane,
+        plane: Plane | None = None,
         k: int = 5,
         tau: float = 0.1,
         *,
-        one_sided: bool = False,
+        one_sided: bool | None = None,
     ) -> None:
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-            raise InputError(f"k must be a positive int, got {k!r}")
-        if (
-            isinstance(tau, bool)
-            or not isinstance(tau, (int, float))
-            or not (math.isfinite(tau) and tau > 0)
-        ):
-            raise InputError(f"tau must be a positive finite number, got {tau!r}")
-        if not isinstance(plane, Plane):
-            raise InputError(f"plane must be a mace.data.Plane, got {type(plane).__name__}")
+        k = _validate.positive_int("k", k)
+        tau = _validate.positive_real("tau", tau)
+        if plane is not None and not isinstance(plane, Plane):
+            raise _validate.fail("plane", "a mace.data.Plane or None", type(plane).__name__)
+        if one_sided is None:
+            one_sided = plane is None
+        elif not isinstance(one_sided, (bool, np.bool_)):
+            raise _validate.fail("one_sided", "True, False or None", one_sided)
+        if plane is None and not one_sided:
+            raise _validate.fail(
+                "one_sided",
+                "True or None without a plane (the whole sample cannot be compared "
+                "symmetrically with a partial view)",
+                one_sided,
+            )
         if isinstance(partial, np.ndarray):
             partial = torch.from_numpy(np.ascontiguousarray(partial))
         if not isinstance(partial, Tensor):
-            raise InputError(
-                f"partial must be a numpy array or torch tensor (M, 3), got {type(partial)}"
+            raise _validate.fail(
+                "partial", "a numpy array or torch tensor (M, 3)", type(partial).__name__
             )
         if partial.ndim != 2 or partial.shape[1] != 3:
-            raise InputError(f"partial must have shape (M, 3), got {tuple(partial.shape)}")
+            raise _validate.fail("partial", "shape (M, 3)", tuple(partial.shape))
         if partial.shape[0] == 0:
-            raise InputError("partial is empty: the observed partial cloud needs points")
+            raise _validate.fail("partial", "an observed cloud with points", "an empty one")
         if partial.shape[0] < k:
-            raise InputError(f"partial has {partial.shape[0]} points, fewer than k={k}")
+            raise _validate.fail("partial", f"at least k={k} points", partial.shape[0])
         if not partial.is_floating_point():
-            raise InputError(f"partial must be a float array, got {partial.dtype}")
+            raise _validate.fail("partial", "a float array", str(partial.dtype))
         if not bool(torch.isfinite(partial).all()):
-            raise InputError("partial contains NaN or inf")
+            raise _validate.fail("partial", "finite coordinates", "NaN or inf")
         self.partial = partial.detach().to("cpu", torch.float32).contiguous()
         self.plane = plane
-        self.k = int(k)
-        self.tau = float(tau)
+        self.k = k
+        self.tau = tau
         self.one_sided = bool(one_sided)
 
     @classmethod
@@ -110,12 +128,22 @@ class CompletionTask:
         return cls(partial, plane, **kwargs)
 
     def simulate(self, x: Any) -> tuple[Tensor, Tensor]:
-        """The simulator: (points (n, N, 3), mask (n, N) of the points on the kept side)."""
+        """The simulator: (points (n, N, 3), mask (n, N) of the points on the kept side;
+        all True without a plane)."""
         pts = _as_points(x).detach().to("cpu", torch.float32)
+        if self.plane is None:
+            return pts, torch.ones(pts.shape[:2], dtype=torch.bool)
         return pts, self.plane.keep(pts)
 
     def chamfer(self, x: Any) -> Tensor:
-        """CD_k(cut sample, partial) per sample, (n,); +inf with fewer than k kept points."""
+        """CD_k(cut sample, partial) per sample, (n,); +inf with fewer than k kept points.
+
+        Without a plane: the one-sided CD_k(partial → whole sample)."""
+        if self.plane is None:
+            pts = _as_points(x).detach().to("cpu", torch.float32)
+            if pts.shape[0] == 0:
+                return torch.zeros(0)
+            return chamfer_k(pts.contiguous(), self.partial, k=self.k, one_sided=True)
         pts, mask = self.simulate(x)
         if pts.shape[0] == 0:
             return torch.zeros(0)
@@ -136,9 +164,10 @@ class CompletionTask:
 
     def __repr__(self) -> str:
         side = "one-sided" if self.one_sided else "symmetric"
+        cut = "" if self.plane is not None else ", no plane"
         return (
             f"CompletionTask(partial={tuple(self.partial.shape)}, k={self.k}, tau={self.tau}, "
-            f"{side})"
+            f"{side}{cut})"
         )
 
 

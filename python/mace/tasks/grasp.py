@@ -23,20 +23,28 @@ never had one (the paper's out-of-distribution experiment for the CVAE).
 The ground truth may be a cloud or a triangle mesh (``trimesh.Trimesh``, anything with
 ``.vertices`` and ``.faces``, or a ``(vertices, faces)`` pair); a mesh is observed with disc
 fingers (:func:`mace.scoring.finger_contacts_mesh`). Samples are always clouds.
+
+Without a ground truth — a real grasp — the task is built from the observed contacts
+themselves (:meth:`GraspTask.from_observation`, :meth:`GraspTask.from_contacts`, e.g. from a
+file read by :func:`mace.data.read_contacts`); it scores exactly as the ground-truth form does
+when given the same contacts.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from mace import _validate
 from mace._arrays import float_array
-from mace.errors import InputError
 from mace.scoring import finger_contacts, finger_contacts_mesh
+
+if TYPE_CHECKING:
+    from mace.data.io import Contacts
 
 __all__ = ["DEFAULT_FINGERS", "OOD_FINGERS", "GraspTask", "finger_layout"]
 
@@ -56,13 +64,17 @@ def finger_layout(fingers: str | Any) -> np.ndarray:
             return DEFAULT_FINGERS.copy()
         if fingers == "ood":
             return OOD_FINGERS.copy()
-        raise InputError(f"fingers: expected 'default', 'ood' or an (F, 3) array, got {fingers!r}")
+        raise _validate.fail("fingers", "'default', 'ood' or an (F, 3) array", fingers)
     d, _ = float_array(fingers, "fingers", dtype=np.dtype(np.float64))
     if d.ndim != 2 or d.shape[1] != 3 or d.shape[0] == 0:
-        raise InputError(f"fingers: expected an (F, 3) array with F ≥ 1, got {tuple(d.shape)}")
+        raise _validate.fail("fingers", "shape (F, 3) with F ≥ 1", tuple(d.shape))
     norm = np.linalg.norm(d, axis=1)
     if not np.all(np.isfinite(d)) or np.any(norm == 0):
-        raise InputError("fingers: every direction must be finite and of nonzero length")
+        raise _validate.fail(
+            "fingers",
+            "finite directions of nonzero length",
+            d[~np.isfinite(norm) | (norm == 0)].tolist(),
+        )
     return d / norm[:, None]
 
 
@@ -79,12 +91,11 @@ def _as_points(x: Any) -> Tensor | np.ndarray:
     """The (n, N, 3) points of a raw tensor / array or of an object with ``.points``."""
     pts = getattr(x, "points", x)
     if not isinstance(pts, (Tensor, np.ndarray)):
-        raise InputError(
-            f"x: expected a tensor or array (n, N, 3) or an object with .points, "
-            f"got {type(x).__name__}"
+        raise _validate.fail(
+            "x", "a tensor or array (n, N, 3) or an object with .points", type(x).__name__
         )
     if pts.ndim != 3 or pts.shape[-1] != 3:
-        raise InputError(f"x: expected shape (n, N, 3), got {tuple(pts.shape)}")
+        raise _validate.fail("x", "shape (n, N, 3)", tuple(pts.shape))
     return pts
 
 
@@ -108,6 +119,8 @@ class GraspTask:
         observation: ``(depth (F,), hit (F,))`` float64 / bool numpy arrays of the ground
             truth (depth NaN where a finger missed).
         contacts: ``(F, 3)`` contact points on the ground truth (NaN for misses).
+        ground_truth_kind: ``"cloud"``, ``"mesh"``, or ``"observation"`` for a task built
+            from observed contacts (:meth:`from_observation`, :meth:`from_contacts`).
 
     ``score(x)`` takes ``(n, N, 3)`` tensors or arrays, or any object with ``.points`` (e.g.
     a :class:`mace.models.LatentSamples` draw), scores the whole batch with one
@@ -126,18 +139,7 @@ class GraspTask:
         miss_cost: float = 1.0,
         rays: int = 61,
     ) -> None:
-        if form not in ("depth", "points"):
-            raise InputError(f"form: expected 'depth' or 'points', got {form!r}")
-        for name, value in (("tau", tau), ("miss_cost", miss_cost)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise InputError(f"{name}: expected a number, got {value!r}")
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"{name}: must be finite and ≥ 0, got {value!r}")
-        self.directions = finger_layout(fingers)
-        self.radius = float(radius)
-        self.form = form
-        self.tau = float(tau)
-        self.miss_cost = float(miss_cost)
+        self._configure(finger_layout(fingers), radius, form, tau, miss_cost)
         mesh = _mesh_arrays(ground_truth)
         if mesh is not None:
             points, depth, hit = finger_contacts_mesh(
@@ -147,16 +149,91 @@ class GraspTask:
         else:
             gt, _ = float_array(ground_truth, "ground_truth", dtype=np.dtype(np.float64))
             if gt.ndim != 2 or gt.shape[1] != 3 or gt.shape[0] == 0:
-                raise InputError(
-                    f"ground_truth: expected an (N, 3) cloud with N ≥ 1 or a mesh, "
-                    f"got shape {tuple(gt.shape)}"
+                raise _validate.fail(
+                    "ground_truth",
+                    "a cloud of shape (N, 3) with N ≥ 1, or a mesh",
+                    tuple(gt.shape),
                 )
             if not np.all(np.isfinite(gt)):
-                raise InputError("ground_truth: contains NaN or inf")
+                raise _validate.fail("ground_truth", "finite coordinates", "NaN or inf")
             points, depth, hit = finger_contacts(gt, self.directions, self.radius)
             self.ground_truth_kind = "cloud"
         self.contacts = np.asarray(points, dtype=np.float64)
         self.observation = (np.asarray(depth, dtype=np.float64), np.asarray(hit, dtype=bool))
+
+    def _configure(
+        self, directions: np.ndarray, radius: Any, form: Any, tau: Any, miss_cost: Any
+    ) -> None:
+        """The settings shared by every constructor, checked."""
+        self.form = _validate.choice("form", form, ("depth", "points"))
+        self.tau = _validate.nonneg_real("tau", tau)
+        self.miss_cost = _validate.nonneg_real("miss_cost", miss_cost)
+        self.radius = _validate.positive_real("radius", radius)
+        self.directions = directions
+
+    @classmethod
+    def from_observation(
+        cls,
+        observation: Contacts,
+        *,
+        form: Literal["depth", "points"] = "depth",
+        tau: float = 10.0,
+        miss_cost: float = 1.0,
+    ) -> GraspTask:
+        """The task of an observed grasp, without a ground-truth object.
+
+        ``observation`` (a :class:`mace.data.Contacts`, e.g. from
+        :func:`mace.data.read_contacts`) gives the fingers, the radius and what they touched;
+        the task scores exactly as ``GraspTask(ground_truth, ...)`` does when the ground truth
+        produces the same contacts. ``form="points"`` needs measured contact points: an
+        observation of depths only (``observation.measured`` False) raises.
+
+        Raises:
+            InputError: not a :class:`~mace.data.Contacts`; ``form``, ``tau``, ``miss_cost``
+                out of range; ``form="points"`` without measured points.
+        """
+        from mace.data.io import Contacts
+
+        if not isinstance(observation, Contacts):
+            raise _validate.fail("observation", "a mace.data.Contacts", type(observation).__name__)
+        task = cls.__new__(cls)
+        task._configure(
+            np.array(observation.directions, dtype=np.float64),
+            observation.radius,
+            form,
+            tau,
+            miss_cost,
+        )
+        if task.form == "points" and not observation.measured:
+            raise _validate.fail(
+                "form", "'depth' for an observation of depths only (no contact points)", form
+            )
+        task.contacts = np.array(observation.contacts, dtype=np.float64)
+        task.observation = (
+            np.array(observation.depth, dtype=np.float64),
+            np.array(observation.hit, dtype=bool),
+        )
+        task.ground_truth_kind = "observation"
+        return task
+
+    @classmethod
+    def from_contacts(
+        cls,
+        fingers: str | Any = "default",
+        radius: float = 0.04,
+        contacts: Any | None = None,
+        depth: Any | None = None,
+        hit: Any | None = None,
+        **kwargs: Any,
+    ) -> GraspTask:
+        """:meth:`from_observation` of ``Contacts.from_arrays(fingers, radius, contacts,
+        depth, hit)``: contact points ``(F, 3)`` (NaN rows for misses) or depths ``(F,)``
+        (NaN for misses), exactly one of the two; ``kwargs`` as for :meth:`from_observation`.
+        """
+        from mace.data.io import Contacts
+
+        observation = Contacts.from_arrays(fingers, radius, contacts=contacts, depth=depth, hit=hit)
+        return cls.from_observation(observation, **kwargs)
 
     @property
     def fingers(self) -> int:
