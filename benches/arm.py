@@ -7,7 +7,7 @@ base at (−0.6, 0, 0). Configurations, per scene:
 - ``dls``: near the target — damped-least-squares solutions that reach it (1 mm) from
   random starts (``mace.baselines.damped_least_squares``), repeated to fill the batch;
 - ``prior``: near the target — samples of the shipped IK prior for the scene's target
-  (``mace.priors.load("panda-ik").given(target).sample(4096)``), repeated.
+  (``mace.priors.load("panda-ik", target=target).sample(4096)``), repeated.
 
 Contenders, on the same configurations:
 
@@ -20,7 +20,7 @@ Contenders, on the same configurations:
 - mace forward kinematics alone (end-effector positions), for scale.
 
 Run: ``python benches/arm.py`` (``--quick`` for 100k configurations instead of 1M,
-``--scenes open_box`` for one scene). Reports configurations per second, µs per
+``--scenes box`` for one scene). Reports configurations per second, µs per
 configuration, the ratio to PyBullet, and how often mace (obstacles + floor, each geometry)
 and PyBullet agree.
 """
@@ -77,7 +77,7 @@ def near_target_sets(scene: scenes.Scene, n: int, seed: int) -> dict[str, np.nda
     q, dist = damped_least_squares(robot, scene.target, robot.random_configurations(4000, seed))
     dls = q[dist <= 1e-3]
     torch.manual_seed(seed)
-    prior = mace.priors.load("panda-ik").given(scene.target)
+    prior = mace.priors.load("panda-ik", target=scene.target)
     with torch.no_grad():
         samples = prior.sample(4096)
     samples = samples[0] if isinstance(samples, tuple) else samples
@@ -94,7 +94,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="100k configurations instead of 1M")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--pybullet", type=int, default=2000, help="configurations PyBullet checks")
-    ap.add_argument("--scenes", nargs="+", default=["wall", "window", "open_box"])
+    ap.add_argument("--scenes", nargs="+", default=["wall", "window", "box"])
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     n = 100_000 if args.quick else 1_000_000
@@ -109,7 +109,7 @@ def main() -> None:
     agreement: list[str] = []
     fk_done = False
     for name in args.scenes:
-        scene = getattr(scenes, name)()
+        scene = scenes.get(name)
         robot = scene.robot
         sets = {"random": robot.random_configurations(n, seed=args.seed)}
         sets.update(near_target_sets(scene, n, args.seed))

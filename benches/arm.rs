@@ -93,7 +93,7 @@ fn wall() -> Vec<Obb> {
     ]
 }
 
-/// The paper's open box (`mace.tasks.scenes.open_box()`): five 2.5 mm plates.
+/// The paper's open box (`mace.tasks.scenes.box()`): five 2.5 mm plates.
 fn open_box() -> Vec<Obb> {
     let (l, w, t) = (0.26, 0.2, 0.0025);
     let yaw: f64 = -std::f64::consts::FRAC_PI_4;

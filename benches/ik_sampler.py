@@ -24,9 +24,9 @@ from _timing import best_of
 
 import mace
 from mace import priors
+from mace.domains.reach import SCHEDULES
 from mace.models import autoregressive
-from mace.reach_eval import SCHEDULES, get_scene
-from mace.tasks import ReachTask
+from mace.tasks import ReachTask, scenes
 from mace.tuning import warm_up
 
 
@@ -44,8 +44,8 @@ def main() -> None:
     ap.add_argument("--box", action="store_true", help="also time the box scene's tuning")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    scene = get_scene("box")
-    m = priors.load("panda-ik").given(scene.target)
+    scene = scenes.get("box")
+    m = priors.load("panda-ik", target=scene.target)
     x = m.sample(4096, generator=torch.Generator().manual_seed(0))
     # the log-likelihood's dispatch threshold off: time the Rust kernel at every size
     autoregressive.NATIVE_LOG_PROB_MIN_ROWS = 1
@@ -80,10 +80,10 @@ def main() -> None:
         print("| implementation | wall (s) | sample | score | update |")
         print("|---|---|---|---|---|")
         for native in (True, False):
-            prior = priors.load("panda-ik").given(scene.target)
+            prior = priors.load("panda-ik", target=scene.target)
             prior.native = native
             t0 = time.perf_counter()
-            res = mace.tune(prior, task, **SCHEDULES["box"], seed=0, progress=False)
+            res = mace.tune(prior, task, schedule=SCHEDULES["box"], seed=0, progress=False)
             wall = time.perf_counter() - t0
             t = res.timings
             print(

@@ -13,7 +13,8 @@ import math
 
 import torch
 
-from mace.reach_eval import evaluate
+import mace
+from mace import domains
 
 
 def _json(v: float) -> float | None:
@@ -31,21 +32,25 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="also write the numbers to this file")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    mace.tuning.warm_up()
     out = {}
     for name in args.scenes:
-        ev = evaluate(name, batches=args.batches, restarts=args.restarts, progress=False)
-        t = ev.result.timings
+        d = domains.get("reach", scenes=(name,), batches=args.batches, restarts=args.restarts)
+        ev = d.evaluate(progress=False, keep_runs=True)
+        tuned = ev.runs[f"scene {name}"][0]["mace"]
+        t = tuned.result.timings
         target = 10.0 if name == "box" else 65.0
         print(
-            f"\n{name}: tuning {ev.tuning_time_s:.2f} s (target <= {target:g} s; "
+            f"\n{name}: tuning {tuned.time_s:.2f} s (target <= {target:g} s; "
             + ", ".join(f"{k} {v:.2f}" for k, v in t.items())
             + ")",
             flush=True,
         )
+        table = ev.summary[name]
         out[name] = {
-            "tuning_s": ev.tuning_time_s,
+            "tuning_s": tuned.time_s,
             "timings": t,
-            "table": {c: {k: _json(v) for k, v in r.items()} for c, r in ev.table.items()},
+            "table": {c: {k: _json(v[0]) for k, v in r.items()} for c, r in table.items()},
         }
     print("\n| scene | tuning (s) | target | sample | score | update |")
     print("|---|---|---|---|---|---|")

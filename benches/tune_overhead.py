@@ -19,32 +19,23 @@ Numbers are the best of ``--repeats`` runs (least disturbed by other processes).
 from __future__ import annotations
 
 import argparse
-import math
 import time
-from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 import mace
+from mace import domains
+from mace.domains import reach
 from mace.models import Gaussian
 
-
-@dataclass(frozen=True)
-class Schedule:
-    name: str
-    samples: int
-    resample_every: int
-    batch: int
-    quantile: float
-
-
-SCHEDULES = (
-    Schedule("grasp", 256, 32, 128, 1 / 16),
-    Schedule("ik-wall", 64, 4, 32, 1 / 16),
-    Schedule("ik-box", 4096, 4, 2048, 1 / 128),
-    Schedule("completion", 256, 128, 128, 1 / 32),
-)
+#: The paper's schedules (SPEC §2), from the domains that carry them.
+SCHEDULES: dict[str, mace.Schedule] = {
+    "grasp": domains.get("grasp").schedule,
+    "ik-wall": reach.SCHEDULES["wall"],
+    "ik-box": reach.SCHEDULES["box"],
+    "completion": domains.get("completion").schedule,
+}
 
 
 class TrivialTask:
@@ -54,11 +45,12 @@ class TrivialTask:
         return torch.sigmoid(x.sum(-1))
 
 
-def bare_loop(model: Gaussian, task: TrivialTask, s: Schedule, steps: int) -> float:
+def bare_loop(model: Gaussian, task: TrivialTask, s: mace.Schedule, steps: int) -> float:
     """The MACE maths with nothing else: returns seconds per step."""
     model = Gaussian(model.dim)
     opt = torch.optim.Adam(model.tunable_parameters(), lr=1e-3)
-    n_elite = max(1, math.floor(s.quantile * s.batch))
+    n_elite = s.elites
+    batch = s.minibatch
     x = scores = perm = torch.empty(0)
     t0 = time.perf_counter()
     for t in range(steps):
@@ -67,9 +59,9 @@ def bare_loop(model: Gaussian, task: TrivialTask, s: Schedule, steps: int) -> fl
             with torch.no_grad():
                 x = model.sample(s.samples)
                 scores = task.score(x)
-            reps = -(-s.resample_every * s.batch // s.samples)
+            reps = -(-s.resample_every * batch // s.samples)
             perm = torch.cat([torch.randperm(s.samples) for _ in range(reps)])
-        idx = perm[j * s.batch : (j + 1) * s.batch]
+        idx = perm[j * batch : (j + 1) * batch]
         elite = idx[torch.topk(scores[idx], n_elite).indices]
         loss = -model.log_prob(x[elite]).mean()
         opt.zero_grad(set_to_none=True)
@@ -78,16 +70,13 @@ def bare_loop(model: Gaussian, task: TrivialTask, s: Schedule, steps: int) -> fl
     return (time.perf_counter() - t0) / steps
 
 
-def engine(s: Schedule, method: str, steps: int, progress: bool = False) -> dict[str, float]:
+def engine(s: mace.Schedule, method: str, steps: int, progress: bool = False) -> dict[str, float]:
     """One mace.tune run: its timings, per step, in seconds."""
     result = mace.tune(
         Gaussian(7),
         TrivialTask(),
+        schedule=s,
         steps=steps,
-        samples=s.samples,
-        resample_every=s.resample_every,
-        batch=s.batch,
-        quantile=s.quantile,
         lr=1e-3,
         method=method,  # type: ignore[arg-type]
         progress=progress,
@@ -119,7 +108,7 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     ms = 1e3
-    for s in SCHEDULES:
+    for name, s in SCHEDULES.items():
         bare = min(bare_loop(Gaussian(7), TrivialTask(), s, args.steps) for _ in range(3))
         for method in ("mace", "is", "best"):
             steps = args.steps if method != "best" else max(1, args.steps // s.resample_every)
@@ -127,15 +116,15 @@ def main() -> None:
             calls = t["sample"] + t["score"] + t["log_prob"]
             bare_col = f"{bare * ms:7.3f}" if method == "mace" else f"{'':>7}"
             print(
-                f"{s.name:<11} {method:<6} {t['total'] * ms:8.3f} {calls * ms:11.3f} "
+                f"{name:<11} {method:<6} {t['total'] * ms:8.3f} {calls * ms:11.3f} "
                 f"{t['optimizer'] * ms:10.3f} {t['overhead'] * ms:9.3f} "
                 f"{100 * t['overhead'] / t['total']:5.1f}% {bare_col}"
             )
-    s = SCHEDULES[0]
+    name, s = next(iter(SCHEDULES.items()))
     quiet = best_of(args.repeats, lambda: engine(s, "mace", args.steps))
     shown = best_of(args.repeats, lambda: engine(s, "mace", args.steps, progress=True))
     print(
-        f"\nprogress bar ({s.name}, mace): {quiet['total'] * ms:.3f} ms/step without, "
+        f"\nprogress bar ({name}, mace): {quiet['total'] * ms:.3f} ms/step without, "
         f"{shown['total'] * ms:.3f} ms/step with"
     )
     print("('best' steps are draws of `samples`; `bare` is the minimal MACE loop)")

@@ -15,7 +15,7 @@ import time
 import torch
 
 import mace
-from mace import data, priors, tasks
+from mace import domains, tasks
 
 PAPER_GPU_SECONDS = {"completion": 40.0, "grasp": 25.0}
 
@@ -41,15 +41,13 @@ class TorchCompletionTask(tasks.CompletionTask):
 
 
 def completion(steps: int, task_cls: type = tasks.CompletionTask) -> dict[str, float]:
-    gt = data.boxes(1, seed=2_000_000)[0]
-    partial, plane = data.random_cut(gt, seed=0)
-    task = task_cls(partial, plane, k=5, tau=0.1)
-    prior = priors.load("boxes")
+    """The tuning of ``mace demo completion`` (seed schedule) on its held-out box."""
+    d = domains.get("completion")
+    o = d.observations(1)[0]
+    task = task_cls(o.partial, o.plane, k=d.k, tau=d.tau)
+    prior = d.prior()
     t0 = time.perf_counter()
-    res = mace.tune(
-        prior, task, steps=steps, samples=256, resample_every=128, batch=128,
-        quantile=1 / 32, lr=1e-3, seed=0, progress=False,
-    )  # fmt: skip
+    res = mace.tune(prior, task, schedule=d.schedule, steps=steps, seed=0, progress=False)
     wall = time.perf_counter() - t0
     tm = res.timings
     return {
@@ -63,15 +61,11 @@ def completion(steps: int, task_cls: type = tasks.CompletionTask) -> dict[str, f
 
 def grasp(steps: int, fingers: str = "default") -> dict[str, float]:
     """The grasping tuning of ``mace demo grasp`` (seed schedule) on held-out airplane 0."""
-    from mace.grasping import GRASP_SCHEDULE, HELDOUT_SEED
-
-    gt = data.airplanes(1, seed=HELDOUT_SEED)[0]
-    task = tasks.GraspTask(gt, fingers=fingers)
-    prior = priors.load("airplanes")
+    d = domains.get("grasp", layouts=(fingers,))
+    o = d.observations(1)[0]
+    task, prior = d.task(o), d.prior()
     t0 = time.perf_counter()
-    res = mace.tune(
-        prior, task, **dict(GRASP_SCHEDULE, steps=steps), seed=0, progress=False
-    )  # fmt: skip
+    res = mace.tune(prior, task, schedule=d.schedule, steps=steps, seed=0, progress=False)
     wall = time.perf_counter() - t0
     tm = res.timings
     return {

@@ -23,7 +23,7 @@ from mace.tasks import scenes
 GEOMETRIES = ("capsules", "hull")
 
 cid = p.connect(p.DIRECT)
-for name in ("wall", "open_box", "window"):
+for name in ("wall", "box", "window"):
     scene = getattr(scenes, name)()
     robot = scene.robot
     q0 = robot.random_configurations(4000, seed=1)

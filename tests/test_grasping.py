@@ -1,4 +1,5 @@
-"""The grasping experiments (mace.grasping): inference on one object, eval and demo CLIs."""
+"""The grasping domain's shipped models: the airplanes prior, the CVAE baseline, a short
+tuning through mace.domains, and the finger figures."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import pytest
 import torch
 
 import mace
-from mace import cli, grasping, plots
+from mace import baselines, cli, domains, plots
 from mace.data import airplanes
 from mace.models import ContactCVAE, LatentPriorVAE, PointCloudVAE
 from mace.tasks.grasp import DEFAULT_FINGERS
@@ -39,51 +40,28 @@ def test_plot_clouds_draws_the_fingers(tmp_path):
     assert (tmp_path / "f.png").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("layout", ["default", "ood"])
-def test_infer_one_compares_the_three_methods(small_models, layout):
-    prior, cvae = small_models
-    gt = airplanes(1, points=256, seed=grasping.HELDOUT_SEED)[0]
-    before = prior.mu.detach().clone()
-    r = grasping.infer_one(gt, layout, samples=8, steps=64, prior=prior, cvae=cvae)
-    torch.testing.assert_close(prior.mu.detach(), before)  # the given prior is not tuned
-    assert r["task"].directions.shape == (5, 3) and len(r["result"].history) == 64
-    for m in grasping.METHODS:
-        assert 0.0 <= r[m]["score"] <= 1.0 and r[m]["CD"] >= r[m]["CD best"] >= 0
-        assert r[m]["time s"] > 0 and r[m]["points"].shape == (8, 256, 3)
-    with pytest.raises(mace.InputError, match="samples"):
-        grasping.infer_one(gt, layout, samples=0, prior=prior, cvae=cvae)
+HELDOUT_SEED = 2_000_000
 
 
-def test_format_table_and_bad_eval_arguments():
-    text = grasping.format_table({"prior": {"score": (0.5, 0.1)}}, "t")
-    assert "0.5 ± 0.1" in text and text.startswith("t")
-    with pytest.raises(mace.InputError, match="objects"):
-        grasping.evaluate(0)
-    with pytest.raises(mace.InputError, match="layouts"):
-        grasping.evaluate(1, ("sideways",))
+def test_the_cvae_is_a_baseline_not_a_prior():
+    from mace import priors
 
-
-def test_cli_has_the_grasp_commands():
-    p = cli.build_parser()
-    a = p.parse_args(["eval", "grasp", "--objects", "3", "--layouts", "ood"])
-    assert a.objects == 3 and a.layouts == ["ood"] and a.func is not None
-    a = p.parse_args(["demo", "grasp", "--ood", "--steps", "10"])
-    assert a.ood and a.steps == 10
-    a = p.parse_args(["train", "airplanes-cvae", "--iterations", "5"])
-    assert a.preset == "airplanes-cvae" and a.iterations == 5
+    with pytest.raises(mace.InputError, match=r"^name: expected one of .*mace.baselines.load"):
+        priors.load("airplanes-cvae")
+    assert "airplanes-cvae" not in priors.available()
 
 
 def test_shipped_cvae_fits_in_distribution_and_breaks_out_of_it():
-    from mace import data, priors
+    from mace import data
     from mace.models.cvae import contact_condition
     from mace.tasks import GraspTask
 
-    cvae = priors.load("airplanes-cvae")
+    cvae = baselines.load("airplanes-cvae")
     assert isinstance(cvae, ContactCVAE) and cvae.fingers == 5
     assert cvae.metadata["format"] == "mace-contact-cvae/2"
     assert not any(p.requires_grad for p in cvae.parameters())
     scores = {"default": [], "ood": []}
-    for i, gt in enumerate(data.airplanes(3, seed=grasping.HELDOUT_SEED)):
+    for i, gt in enumerate(data.airplanes(3, seed=HELDOUT_SEED)):
         for layout in scores:
             task = GraspTask(gt, fingers=layout)
             c = contact_condition(task.contacts, task.observation[1])
@@ -131,31 +109,9 @@ def test_shipped_airplanes_prior_reconstructs_unseen_airplanes(shipped_airplanes
 
 
 def test_short_tuning_of_the_shipped_prior_raises_the_grasp_score(shipped_airplanes):
-    gt = airplanes(1, seed=grasping.HELDOUT_SEED)[0]
-    r = grasping.infer_one(gt, "ood", samples=64, steps=256, prior=shipped_airplanes)
+    d = domains.get("grasp", layouts=("ood",))
+    o = d.observations(1)[0]
+    runs = d.run(o, ("prior", "mace"), steps=256, prior=shipped_airplanes)
+    prior, tuned = (d.run_metrics(runs[m], o, 0)["mean score"] for m in ("prior", "mace"))
     # measured: 0.247 -> 0.419 after 256 of the 2500 steps (the full schedule: 0.83)
-    assert r["MACE"]["score"] > r["prior"]["score"] + 0.1
-
-
-def test_demo_grasp_cli_writes_the_figures(tmp_path, capsys):
-    rc = cli.main(
-        ["demo", "grasp", "--ood", "--steps", "64", "--out", str(tmp_path), "--no-progress"]
-    )
-    assert rc == 0
-    out = capsys.readouterr().out
-    assert "ood fingers" in out and "CVAE" in out and "MACE time" in out
-    for name in ("truth", "prior", "posterior", "cvae", "scores"):
-        assert (tmp_path / f"{name}.png").stat().st_size > 1000
-
-
-def test_eval_grasp_on_one_object(capsys, tmp_path):
-    path = tmp_path / "e.json"
-    rc = cli.main(
-        ["eval", "grasp", "--objects", "1", "--layouts", "default", "--steps", "32",
-         "--samples", "8", "--json", str(path), "--no-progress"]
-    )  # fmt: skip
-    assert rc == 0 and "default fingers: 1 airplanes" in capsys.readouterr().out
-    import json
-
-    summary = json.loads(path.read_text())["summary"]["default"]
-    assert set(summary) == set(grasping.METHODS)
+    assert tuned > prior + 0.1

@@ -12,7 +12,6 @@ from mace import priors
 from mace.baselines import numerical_ik
 from mace.collision import ArmChecker
 from mace.models import AutoregressiveIK
-from mace.reach_eval import evaluate, get_scene
 from mace.robots import Panda
 from mace.tasks import ReachTask, scenes
 
@@ -27,13 +26,12 @@ def _free_targets(n: int, seed: int, base=BASE) -> np.ndarray:
     return np.asarray(ee)[~np.asarray(collides)][:n]
 
 
-def test_shipped_prior_loads_and_given_makes_independent_models() -> None:
-    prior = priors.load("panda-ik")
+def test_shipped_prior_is_a_model_conditioned_at_load_time() -> None:
     assert "panda-ik" in priors.available()
-    assert prior.base_position == BASE
-    a = prior.given([0.0, 0.1, 0.4])
-    b = prior.given([0.1, 0.0, 0.5])
-    assert isinstance(a, AutoregressiveIK)
+    a = priors.load("panda-ik", target=[0.0, 0.1, 0.4])
+    b = priors.load("panda-ik", target=[0.1, 0.0, 0.5])
+    assert isinstance(a, AutoregressiveIK) and isinstance(a, mace.Model)
+    assert a.metadata["base_position"] == BASE
     assert not torch.equal(a.target, b.target)
     assert len(a.tunable_parameters()) == len(list(a.parameters())) > 0
     assert all(p.requires_grad for p in a.tunable_parameters())
@@ -41,12 +39,13 @@ def test_shipped_prior_loads_and_given_makes_independent_models() -> None:
     with torch.no_grad():
         a.mlp.weights[0].add_(1.0)
     assert not torch.equal(a.mlp.weights[0], b.mlp.weights[0])
-    c = prior.given([0.0, 0.1, 0.4])
+    c = priors.load("panda-ik").set_target([0.0, 0.1, 0.4])  # the one documented method
     assert not torch.equal(a.mlp.weights[0], c.mlp.weights[0])
     assert torch.equal(b.mlp.weights[0], c.mlp.weights[0])
-    with pytest.raises(mace.InputError, match="target"):
-        prior.given([0.0, float("nan"), 0.4])
-    with pytest.raises(mace.InputError, match="base_position"):
+    assert torch.equal(a.target, c.target)
+    with pytest.raises(mace.InputError, match=r"^target: expected"):
+        priors.load("panda-ik", target=[0.0, float("nan"), 0.4])
+    with pytest.raises(mace.InputError, match=r"^base_position: expected"):
         priors.load("panda-ik", base_position=(0.0, 0.0))
 
 
@@ -59,11 +58,10 @@ MEDIAN_BOUND = 0.12
 @pytest.mark.parametrize("base", [BASE, (0.0, 0.0, 0.0), (0.3, -0.2, 0.0)])
 def test_shipped_prior_reaches_obstacle_free_targets(base) -> None:
     targets = _free_targets(8, seed=11, base=base)
-    prior = priors.load("panda-ik", base_position=base)
     robot = Panda(base_position=base)
     errors = []
     for t in targets:
-        m = prior.given(t)
+        m = priors.load("panda-ik", target=t, base_position=base)
         q = m.sample(256, generator=torch.Generator().manual_seed(0))
         assert bool((q >= m.lower).all() and (q <= m.upper).all())
         assert bool(np.all(robot.within_limits(q.double().numpy())))
@@ -93,17 +91,17 @@ def test_numerical_ik_reports_failure_for_an_unreachable_target() -> None:
 
 
 def test_numerical_ik_bad_input() -> None:
-    with pytest.raises(mace.InputError, match="target"):
+    with pytest.raises(mace.InputError, match="^target: expected 3 finite numbers"):
         numerical_ik([0.0, 0.0], [])
-    with pytest.raises(mace.InputError, match="target"):
+    with pytest.raises(mace.InputError, match="^target: expected 3 finite numbers"):
         numerical_ik([0.0, np.inf, 0.3], [])
-    with pytest.raises(mace.InputError, match="restarts"):
+    with pytest.raises(mace.InputError, match="^restarts: expected an integer ≥ 1, got 0"):
         numerical_ik([0.0, 0.0, 0.3], [], restarts=0)
-    with pytest.raises(mace.InputError, match="tol"):
+    with pytest.raises(mace.InputError, match="^tol: expected a finite number > 0, got -1.0"):
         numerical_ik([0.0, 0.0, 0.3], [], tol=-1.0)
-    with pytest.raises(mace.InputError, match="initial"):
+    with pytest.raises(mace.InputError, match=r"^initial: expected shape \(n, 7\), got shape"):
         numerical_ik([0.0, 0.0, 0.3], [], initial=np.zeros((2, 6)))
-    with pytest.raises(mace.InputError, match="initial"):
+    with pytest.raises(mace.InputError, match="^initial: expected finite configurations"):
         numerical_ik([0.0, 0.0, 0.3], [], initial=np.full((1, 7), np.nan))
     assert issubclass(mace.InputError, ValueError)
 
@@ -116,7 +114,7 @@ def _collision_rate(model: AutoregressiveIK, task: ReachTask, n: int = 2048) -> 
 def test_short_tuning_lowers_the_collision_rate_in_the_wall_scene() -> None:
     scene = scenes.wall()
     task = ReachTask.from_scene(scene)
-    prior = priors.load("panda-ik").given(scene.target)
+    prior = priors.load("panda-ik", target=scene.target)
     res = mace.tune(
         prior,
         task,
@@ -133,59 +131,11 @@ def test_short_tuning_lowers_the_collision_rate_in_the_wall_scene() -> None:
     assert after < before - 0.2, (before, after)
 
 
-def test_get_scene() -> None:
-    assert get_scene("box").name == "open_box"
-    with pytest.raises(mace.InputError, match="scene"):
-        get_scene("shelf")
-
-
-def test_evaluate_runs_the_protocol_on_a_tiny_budget(capsys) -> None:
-    ev = evaluate(
-        "window", steps=8, batches=2, batch_size=256, restarts=2, refine_starts=2, progress=False
-    )
-    assert set(ev.table) == {"prior", "MACE", "numerical", "MACE+refine"}
-    for col in ev.table.values():
-        assert 0.0 <= col["answers (frac)"] <= 1.0
-        assert col["time (s)"] > 0
-    assert 0.0 <= ev.table["MACE"]["free frac (samples)"] <= 1.0
-    assert ev.best.shape == (2, 7)
-    assert len(ev.result.history) == 8
-    assert "MACE+refine" in capsys.readouterr().out
-    with pytest.raises(mace.InputError, match="batches"):
-        evaluate("wall", steps=1, batches=0)
-
-
-def test_demo_reach_cli_writes_figures(tmp_path) -> None:
-    from mace.cli import main
-
-    rc = main(
-        [
-            "demo",
-            "reach",
-            "--scene",
-            "box",
-            "--steps",
-            "4",
-            "--batches",
-            "1",
-            "--batch-size",
-            "256",
-            "--restarts",
-            "1",
-            "--out",
-            str(tmp_path),
-            "--no-progress",
-        ]
-    )
-    assert rc == 0
-    names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == [
-        "box_posterior.png",
-        "box_posterior_render.png",
-        "box_prior.png",
-        "box_prior_render.png",
-        "box_scores.png",
-    ]
+def test_scenes_by_name() -> None:
+    for name in ("wall", "window", "box"):
+        assert scenes.get(name).name == name
+    with pytest.raises(mace.InputError, match=r"^scene: expected one of"):
+        scenes.get("shelf")
 
 
 def test_train_ik_checkpoints_resumes_and_exports(tmp_path) -> None:

@@ -1,4 +1,11 @@
-"""Classical baselines of the inverse-kinematics domain.
+"""The baselines the paper compares MACE against.
+
+- :func:`load` ``("airplanes-cvae")``: the grasping domain's CVAE baseline
+  (:class:`mace.models.ContactCVAE`, frozen: not a tunable prior, so not in
+  :mod:`mace.priors`), trained on (airplane, contacts under the default layout) pairs;
+  reproduce with ``mace train airplanes-cvae``. ``model.sample(condition, n)`` draws clouds
+  for a contact condition (:func:`mace.models.cvae.contact_condition`).
+- :func:`numerical_ik`: the inverse-kinematics domain's numerical solver.
 
 :func:`numerical_ik` is the numerical solver the paper compares against (its "MoveIt"
 column; MoveIt itself does not run here): damped least squares (Levenberg–Marquardt style)
@@ -29,11 +36,31 @@ from typing import Any
 
 import numpy as np
 
+from mace import _validate
 from mace.collision import ArmChecker, Box
 from mace.errors import InputError
-from mace.robots import Panda, UrdfRobot
+from mace.robots import BASE_POSITION, Panda, UrdfRobot
 
-__all__ = ["IKSolution", "damped_least_squares", "numerical_ik"]
+__all__ = ["SHIPPED", "IKSolution", "damped_least_squares", "load", "numerical_ik"]
+
+#: The shipped baseline models :func:`load` knows.
+SHIPPED = ("airplanes-cvae",)
+
+
+def load(name: str) -> Any:
+    """A fresh copy of the shipped baseline model ``name`` (one of :data:`SHIPPED`): for
+    ``"airplanes-cvae"`` the frozen :class:`~mace.models.ContactCVAE` in eval mode."""
+    from mace import _validate
+    from mace.models.cvae import WEIGHTS_KIND, ContactCVAE
+    from mace.priors import read_file
+
+    _validate.choice("name", name, SHIPPED)
+    config, state, metadata = read_file(f"{name}.pt", WEIGHTS_KIND)
+    model = ContactCVAE.from_config(config)
+    model.load_state_dict(state)
+    model.metadata = dict(metadata)
+    model.requires_grad_(False)
+    return model.eval()
 
 
 @dataclass(frozen=True)
@@ -140,7 +167,7 @@ def numerical_ik(
     Args:
         target: ``(3,)`` end-effector target (world frame, m).
         obstacles: :class:`~mace.scoring.Box` obstacles.
-        robot: default ``Panda(base_position=(−0.6, 0, 0))`` (the scenes').
+        robot: default ``Panda(base_position=BASE_POSITION)`` (the scenes').
         restarts: number of starts (≥ 1).
         tol: success distance (m, > 0).
         seed: seed of the random starts.
@@ -154,17 +181,14 @@ def numerical_ik(
         InputError: a bad argument (the message names it).
     """
     t0 = time.perf_counter()
-    t = np.asarray(target, dtype=np.float64)
-    if t.shape != (3,) or not np.all(np.isfinite(t)):
-        raise InputError(f"target: expected 3 finite numbers, got {target!r}")
-    for name, v in (("restarts", restarts), ("iterations", iterations), ("chunk", chunk)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise InputError(f"{name}: expected a positive integer, got {v!r}")
-    for name, v in (("tol", tol), ("damping", damping)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
-            raise InputError(f"{name}: expected a positive number, got {v!r}")
+    t = _validate.vector("target", target)
+    restarts = _validate.positive_int("restarts", restarts)
+    iterations = _validate.positive_int("iterations", iterations)
+    chunk = _validate.positive_int("chunk", chunk)
+    tol = _validate.positive_real("tol", tol)
+    damping = _validate.positive_real("damping", damping)
     if checker is None:
-        robot = robot if robot is not None else Panda(base_position=(-0.6, 0.0, 0.0))
+        robot = robot if robot is not None else Panda(base_position=BASE_POSITION)
         checker = ArmChecker(
             robot, obstacles, floor=floor, self_collision=self_collision, geometry=geometry
         )
@@ -177,11 +201,10 @@ def numerical_ik(
         init = np.asarray(initial, dtype=np.float64)
         if init.ndim == 1:
             init = init[None]
-        if init.ndim != 2 or init.shape[1] != robot.dof or not np.all(np.isfinite(init)):
-            raise InputError(
-                f"initial: expected finite configurations of shape (n, {robot.dof}), "
-                f"got {tuple(np.shape(initial))}"
-            )
+        if init.ndim != 2 or init.shape[1] != robot.dof:
+            raise _validate.fail_shape("initial", f"shape (n, {robot.dof})", np.shape(initial))
+        if not np.all(np.isfinite(init)):
+            raise InputError("initial: expected finite configurations, got NaN or inf")
     total = max(int(restarts), len(init))
     rng = np.random.default_rng(seed)
     best_q, best_d = None, np.inf

@@ -1,144 +1,194 @@
-"""Command line: ``mace train ...``, ``mace demo ...``, ``mace eval ...``."""
+"""Command line: ``mace demo|eval|infer <domain>`` and ``mace train <prior>``.
+
+Every command is a thin wrapper over :mod:`mace.domains`: ``mace demo completion`` is
+``mace.domains.demo("completion")``, ``mace eval grasp`` is ``mace.domains.evaluate("grasp")``,
+``mace infer reach --observation scene.yaml`` is ``mace.domains.infer("reach", "scene.yaml")``,
+and ``mace train boxes`` runs the completion domain's trainer with the shipped settings.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import importlib
+import shutil
 import sys
 from collections.abc import Sequence
+from typing import Any
 
-_TRAIN_HELP = {
-    "boxes": (
-        "train the completion-domain point-cloud VAE on procedural boxes",
-        "Train the point-cloud VAE prior on procedural boxes (seed settings: latent 128, "
-        "sigma_z 1, beta_rec 1, beta_KL 0.1, Adam 2e-4, batch 64, z rotation +-pi).",
-    ),
-    "airplanes": (
-        "train the grasping-domain point-cloud VAE on procedural airplanes",
-        "Train the point-cloud VAE prior on procedural airplanes (seed settings: latent 128, "
-        "sigma_z 0.2, beta_rec 50, beta_KL 1, Adam 5e-4, batch 64, z rotation +-pi/4).",
-    ),
-    "airplanes-cvae": (
-        "train the grasping-domain CVAE baseline on (airplane, contacts) pairs",
-        "Train the CVAE baseline conditioned on the finger contacts of the default layout "
-        "(seed settings: as the airplanes VAE but beta_KL 1 and Adam 2e-4).",
-    ),
+from mace import domains
+
+#: ``mace train`` names, each the trainer of a domain's shipped prior (or baseline).
+_TRAIN = {
+    "boxes": "completion",
+    "airplanes": "grasp",
+    "airplanes-cvae": "grasp",
+    "panda-ik": "reach",
 }
 
 
-def _add_train(train_sub: argparse._SubParsersAction, name: str) -> None:
-    from mace.training import TrainConfig
+def _trainer(name: str) -> Any:
+    return importlib.import_module(f"mace.domains.{_TRAIN[name]}.train").TRAINERS[name]
 
-    d = TrainConfig.preset(name)
-    short, long = _TRAIN_HELP[name]
-    p = train_sub.add_parser(
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _add_train(sub: argparse._SubParsersAction, name: str) -> None:
+    t = _trainer(name)
+    p = sub.add_parser(
         name,
-        help=short,
+        help=t.help,
         description=(
-            f"{long} Writes OUT/checkpoint.pt, OUT/history.json, OUT/summary.json and the "
-            f"compact weights OUT/{name}.pt (copy them with --export)."
+            f"{t.description} Writes OUT/checkpoint.pt, OUT/history.json, OUT/summary.json and "
+            f"the compact weights OUT/{name}.pt (copy them with --export); --resume continues "
+            "an interrupted run on the same random stream."
         ),
     )
     p.add_argument("--out", default=f"runs/{name}", help="output folder (default %(default)s)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--iterations", type=int, default=d.iterations)
-    p.add_argument(
-        "--encoder-points",
-        type=int,
-        default=d.encoder_points,
-        help="random points per cloud fed to the encoder each step (0: all; default %(default)s)",
-    )
-    p.add_argument("--n-train", type=int, default=d.n_train)
-    p.add_argument("--n-heldout", type=int, default=d.n_heldout)
-    p.add_argument("--points", type=int, default=d.points)
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--latent-dim", type=int, default=d.latent_dim)
-    p.add_argument("--sigma-z", type=float, default=d.sigma_z)
-    p.add_argument("--beta-rec", type=float, default=d.beta_rec)
-    p.add_argument("--beta-kl", type=float, default=d.beta_kl)
-    p.add_argument(
-        "--kl-warmup", type=int, default=d.kl_warmup, help="steps of linear beta_KL ramp"
-    )
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--threads", type=int, default=d.threads)
-    p.add_argument("--checkpoint-every", type=float, default=d.checkpoint_every_s, help="seconds")
-    p.add_argument("--log-every", type=int, default=d.log_every, help="iterations")
+    for f in dataclasses.fields(t.config):
+        value = getattr(t.config, f.name)
+        if isinstance(value, bool):
+            continue
+        kind = type(value) if isinstance(value, (int, float, str)) else None
+        if kind is None and f.name in t.zero_is_none:
+            kind = int
+        if kind is None:
+            continue
+        extra = " (0: none)" if f.name in t.zero_is_none else ""
+        p.add_argument(_flag(f.name), type=kind, default=None, help=f"default {value}{extra}")
     p.add_argument("--export", default=None, help="also copy the weights to this path")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_train, preset=name)
+    p.set_defaults(func=_cmd_train, prior=name)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    import shutil
-
-    from mace.training import TrainConfig, train_vae
-
-    config = TrainConfig.preset(
-        args.preset,
-        n_train=args.n_train,
-        n_heldout=args.n_heldout,
-        points=args.points,
-        encoder_points=args.encoder_points or None,
-        latent_dim=args.latent_dim,
-        sigma_z=args.sigma_z,
-        beta_rec=args.beta_rec,
-        beta_kl=args.beta_kl,
-        kl_warmup=args.kl_warmup,
-        lr=args.lr,
-        batch_size=args.batch_size,
-        iterations=args.iterations,
-        seed=args.seed,
-        threads=args.threads,
-        checkpoint_every_s=args.checkpoint_every,
-        log_every=args.log_every,
-    )
-    print(f"mace train {args.preset}: {config}", flush=True)
+    t = _trainer(args.prior)
+    changes = {}
+    for f in dataclasses.fields(t.config):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            changes[f.name] = None if (f.name in t.zero_is_none and value == 0) else value
+    config = dataclasses.replace(t.config, **changes)
+    print(f"mace train {args.prior}: {config}", flush=True)
     try:
-        result = train_vae(
-            config,
-            args.out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            export_name=f"{args.preset}.pt",
-        )
+        result = t.train(config, args.out, resume=args.resume, progress=not args.no_progress)
     except KeyboardInterrupt:
-        print(f"stopped; continue with: mace train {args.preset} --out {args.out} --resume")
+        print(f"stopped; continue with: mace train {args.prior} --out {args.out} --resume")
         return 130
-    print(
-        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
-        f"{result.train_time_s / max(len(result.history), 1):.3f} s/it, final loss "
-        f"{result.final_loss:.4f}, held-out Chamfer {result.heldout_chamfer}",
-        flush=True,
-    )
+    print(t.summary(result), flush=True)
     if args.export:
-        shutil.copyfile(f"{args.out}/{args.preset}.pt", args.export)
+        shutil.copyfile(f"{args.out}/{args.prior}.pt", args.export)
         print(f"copied weights to {args.export}", flush=True)
     return 0
 
 
-def _add_demo_completion(demo_sub: argparse._SubParsersAction) -> None:
-    p = demo_sub.add_parser(
-        "completion",
-        help="point-cloud completion: tune the boxes prior to a cut box",
+def _common(p: argparse.ArgumentParser, steps_help: str) -> None:
+    p.add_argument("--seed", type=int, default=0, help="observation and tuning seed (default 0)")
+    p.add_argument("--steps", type=int, default=None, help=steps_help)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_domain_commands(
+    demo: argparse._SubParsersAction,
+    ev: argparse._SubParsersAction,
+    infer: argparse._SubParsersAction,
+    name: str,
+) -> None:
+    d = domains.get(name)
+    steps = f"tuning steps (default: the seed's schedule, {d.schedule.describe()})"
+    p = demo.add_parser(
+        name,
+        help=d.title,
         description=(
-            "Cut a held-out box with a random plane, tune the shipped boxes prior to the "
-            "partial cloud with the seed's schedule (T=4000, N=256, K=128, batch 128, Adam "
-            "1e-3, q=1/32), print prior vs posterior and write PNG figures."
+            f"{d.title}. One held-out observation: {', '.join(map(d.label, d.methods))}; "
+            "prints the table and the tuning's time split, writes PNG figures."
         ),
     )
-    p.add_argument("--seed", type=int, default=0, help="scene and tuning seed (default 0)")
-    p.add_argument(
-        "--out", default="mace-demo/completion", help="figure folder (default %(default)s)"
+    _common(p, steps)
+    p.add_argument("--out", default=f"mace-demo/{name}", help="figure folder (%(default)s)")
+    d.add_arguments(p, "demo")
+    p.set_defaults(func=_cmd_demo, domain=name)
+
+    p = ev.add_parser(
+        name,
+        help=f"{d.title}: every method on held-out observations",
+        description=(
+            f"{d.title}. Every method ({', '.join(map(d.label, d.methods))}) on held-out "
+            "observations × seeds; mean ± std of the domain's metrics, one table per group."
+        ),
     )
-    p.add_argument("--steps", type=int, default=4000, help="tuning steps (default %(default)s)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_demo_completion)
+    _common(p, steps)
+    p.add_argument(
+        "-n",
+        "--observations",
+        dest="n",
+        type=int,
+        default=None,
+        help="held-out observations (default: the domain's)",
+    )
+    p.add_argument("--seeds", type=int, default=1, help="seeds per observation (default 1)")
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        choices=d.all_methods(),
+        help=f"default: {' '.join(d.methods)}",
+    )
+    p.add_argument("--json", default=None, help="also write the results to this JSON file")
+    d.add_arguments(p, "eval")
+    p.set_defaults(func=_cmd_eval, domain=name)
+
+    p = infer.add_parser(
+        name,
+        help=f"{d.title}: tune the prior to your own observation file",
+        description=(
+            f"{d.title}. Read an observation from FILE, tune the shipped prior to it and "
+            "write the tuned model (model/), posterior samples and the figures into OUT. "
+            + d.observation_help
+        ),
+    )
+    _common(p, steps)
+    p.add_argument("--observation", required=True, metavar="FILE", help=d.observation_help)
+    p.add_argument("--method", default="mace", choices=[m for m in d.all_methods() if m != "prior"])
+    p.add_argument("--out", default=f"mace-infer/{name}", help="output folder (%(default)s)")
+    d.add_arguments(p, "infer")
+    p.set_defaults(func=_cmd_infer, domain=name)
 
 
-def _cmd_demo_completion(args: argparse.Namespace) -> int:
-    from mace.demos import completion
+def _cmd_demo(args: argparse.Namespace) -> int:
+    d, _ = domains.get(args.domain).from_arguments(args, "demo")
+    d.demo(args.seed, args.out, steps=args.steps, progress=not args.no_progress)
+    return 0
 
-    completion(seed=args.seed, out=args.out, steps=args.steps, progress=not args.no_progress)
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    d, _ = domains.get(args.domain).from_arguments(args, "eval")
+    seeds = tuple(args.seed + i for i in range(max(args.seeds, 1)))
+    d.evaluate(
+        args.n,
+        seeds,
+        args.methods,
+        steps=args.steps,
+        progress=not args.no_progress,
+        json_path=args.json,
+    )
+    return 0
+
+
+def _cmd_infer(args: argparse.Namespace) -> int:
+    d, options = domains.get(args.domain).from_arguments(args, "infer")
+    o = d.load_observation(args.observation, **options)
+    d.infer(
+        o,
+        method=args.method,
+        seed=args.seed,
+        steps=args.steps,
+        out=args.out,
+        progress=not args.no_progress,
+    )
     return 0
 
 
@@ -146,36 +196,30 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``mace`` argument parser."""
     parser = argparse.ArgumentParser(prog="mace", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="run a whole inference on a shipped prior")
+    ev = sub.add_parser("eval", help="evaluate every method on held-out observations")
+    infer = sub.add_parser("infer", help="tune a shipped prior to your own observation")
+    subs = [p.add_subparsers(dest="domain", required=True) for p in (demo, ev, infer)]
+    for name in domains.names():
+        _add_domain_commands(*subs, name)
     train = sub.add_parser("train", help="reproduce a shipped prior")
     train_sub = train.add_subparsers(dest="prior", required=True)
-    for name in ("boxes", "airplanes", "airplanes-cvae"):
+    for name in _TRAIN:
         _add_train(train_sub, name)
-    demo = sub.add_parser("demo", help="run a whole inference on a shipped prior")
-    demo_sub = demo.add_subparsers(dest="domain", required=True)
-    _add_demo_completion(demo_sub)
-    ev = sub.add_parser("eval", help="evaluate against the baselines")
-    eval_sub = ev.add_subparsers(dest="domain", required=True)
-    # Each domain module adds its own `train`, `eval` and `demo` subcommands.
-    for register in _domain_commands():
-        register(train_sub, eval_sub, demo_sub)
     return parser
 
 
-def _domain_commands() -> list:
-    """``register(train_sub, eval_sub, demo_sub)`` functions of the domains' CLI modules."""
-    from mace import cli_grasp, cli_reach
-
-    return [cli_grasp.register, cli_reach.register]
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``mace`` script."""
+    """Entry point of the ``mace`` script. A bad argument or file is a one-line message and
+    exit status 2, never a traceback."""
+    from mace.errors import InputError
+
     args = build_parser().parse_args(argv)
-    func = getattr(args, "func", None)
-    if func is None:
-        print(f"mace {args.command}: not available yet", file=sys.stderr)
+    try:
+        return int(args.func(args))
+    except (InputError, FileNotFoundError) as err:
+        print(f"mace {args.command}: {err}", file=sys.stderr)
         return 2
-    return int(func(args))
 
 
 if __name__ == "__main__":

@@ -34,11 +34,23 @@ from typing import Any
 
 import numpy as np
 
-from mace import _core
+from mace import _core, _validate
 from mace._arrays import Origin, float_array
 from mace.errors import InputError
 
-__all__ = ["HULL_MARGIN", "Capsules", "Hulls", "Panda", "UrdfRobot", "load_mesh_vertices"]
+__all__ = [
+    "BASE_POSITION",
+    "HULL_MARGIN",
+    "Capsules",
+    "Hulls",
+    "Panda",
+    "UrdfRobot",
+    "load_mesh_vertices",
+]
+
+#: Where the paper's scenes (:mod:`mace.tasks.scenes`), the reach task, the numerical solver
+#: and the shipped ``panda-ik`` prior place the Panda's base (``panda_link0``) by default.
+BASE_POSITION: tuple[float, float, float] = (-0.6, 0.0, 0.0)
 
 #: Padding added to every fitted capsule and every hull (m): PyBullet's 1 mm collision
 #: margin on convex hulls plus 0.1 mm of slack for rounding.
@@ -148,9 +160,9 @@ def load_mesh_vertices(path: str | os.PathLike[str]) -> np.ndarray:
             ]
             out = np.array(verts, dtype=np.float64).reshape(-1, 3)
     else:
-        raise InputError(f"mesh: unsupported mesh format {suffix!r} ({path}); use .obj or .stl")
+        raise _validate.fail("path", "an .obj or .stl file", str(path))
     if out.shape[0] == 0:
-        raise InputError(f"mesh: no vertices in {path}")
+        raise InputError(f"path: {path} holds no vertices")
     return out
 
 
@@ -205,9 +217,7 @@ class UrdfRobot:
     ) -> None:
         self.urdf_path = Path(urdf)
         self.capsule_pieces: dict[str, int] = dict(capsule_pieces or {})
-        base = np.asarray(base_position, dtype=np.float64)
-        if base.shape != (3,) or not np.all(np.isfinite(base)):
-            raise InputError(f"base_position: expected 3 finite numbers, got {base_position!r}")
+        base = _validate.vector("base_position", base_position)
         self.base_position: tuple[float, float, float] = (
             float(base[0]),
             float(base[1]),
@@ -220,7 +230,7 @@ class UrdfRobot:
         children = {j.child for j in joints}
         roots = [n for n in links if n not in children]
         if len(roots) != 1:
-            raise InputError(f"urdf: expected one root link, found {roots}")
+            raise _validate.fail("urdf", "one root link", roots)
         # topological order, joints in file order (PyBullet's link numbering)
         order = [roots[0]]
         placed = {roots[0]}
@@ -238,7 +248,7 @@ class UrdfRobot:
             pending = rest
         unknown = set(held) - {j.name for j in joints}
         if unknown:
-            raise InputError(f"held: no such joints {sorted(unknown)}")
+            raise _validate.fail("held", "names of moving joints", sorted(unknown))
         self.link_names: tuple[str, ...] = tuple(order)
         index = {n: i for i, n in enumerate(order)}
         L = len(order)
@@ -281,13 +291,13 @@ class UrdfRobot:
         self._links_xml = links
         ee = ee_link if ee_link is not None else order[-1]
         if ee not in index:
-            raise InputError(f"ee_link: no link named {ee!r}")
+            raise _validate.fail("ee_link", "the name of a link", ee)
         self.ee_link = ee
         self._ee_index = index[ee]
         self._extra_exclusions = tuple(adjacent_exclusions)
         for a, b in self._extra_exclusions:
             if a not in index or b not in index:
-                raise InputError(f"adjacent_exclusions: unknown link in ({a!r}, {b!r})")
+                raise _validate.fail("adjacent_exclusions", "pairs of link names", (a, b))
 
     @staticmethod
     def _joint(el: ET.Element) -> _Joint:
@@ -334,7 +344,7 @@ class UrdfRobot:
         try:
             return self.link_names.index(name)
         except ValueError:
-            raise InputError(f"link: no link named {name!r}") from None
+            raise _validate.fail("link", "the name of a link", name) from None
 
     def _configs(self, q: Any) -> tuple[np.ndarray, Origin, bool, np.dtype]:
         arr, origin = float_array(q, "q")
@@ -343,9 +353,7 @@ class UrdfRobot:
         if single:
             arr = arr[None]
         if arr.ndim != 2 or arr.shape[1] != self.dof:
-            raise InputError(
-                f"q: expected shape (B, {self.dof}) or ({self.dof},), got {tuple(np.shape(q))}"
-            )
+            raise _validate.fail_shape("q", f"shape (B, {self.dof}) or ({self.dof},)", np.shape(q))
         return np.ascontiguousarray(arr, dtype=np.float64), origin, single, dtype
 
     def fk(self, q: Any) -> Any:
@@ -364,7 +372,7 @@ class UrdfRobot:
         """World position ``(B, 3)`` of one link's origin (faster than :meth:`fk`)."""
         i = link if isinstance(link, int) else self.link_index(link)
         if not 0 <= i < self.num_links:
-            raise InputError(f"link: index {i} out of range for {self.num_links} links")
+            raise _validate.fail("link", f"a link name or an index in [0, {self.num_links})", i)
         arr, origin, single, dtype = self._configs(q)
         out = self._chain.link_positions(arr, i).astype(dtype, copy=False)
         return origin.back(out[0] if single else out)
@@ -378,7 +386,7 @@ class UrdfRobot:
         ``[lower, upper]`` (inclusive)."""
         arr, origin, single, _ = self._configs(q)
         if not np.all(np.isfinite(arr)):
-            raise InputError("q: joint values must be finite")
+            raise InputError("q: expected finite joint values, got NaN or inf")
         out = np.all((arr >= self.lower) & (arr <= self.upper), axis=1)
         return origin.back(np.asarray(out[0]) if single else out)
 
@@ -396,7 +404,7 @@ class UrdfRobot:
         none): every ``<collision>`` mesh (scaled, placed by its ``<origin>``) or primitive."""
         el = self._links_xml.get(link)
         if el is None:
-            raise InputError(f"link: no link named {link!r}")
+            raise _validate.fail("link", "the name of a link", link)
         parts = []
         for col in el.findall("collision"):
             geom = col.find("geometry")
@@ -573,10 +581,7 @@ class Panda(UrdfRobot):
         finger_opening: float = 0.04,
         capsule_pieces: dict[str, int] | None = None,
     ) -> None:
-        if not (isinstance(finger_opening, (int, float)) and 0.0 <= finger_opening <= 0.04):
-            raise InputError(
-                f"finger_opening: expected a value in [0, 0.04], got {finger_opening!r}"
-            )
+        finger_opening = _validate.real_in("finger_opening", finger_opening, 0.0, 0.04)
         super().__init__(
             panda_urdf(),
             base_position=base_position,

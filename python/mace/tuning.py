@@ -14,7 +14,6 @@ import copy
 import dataclasses
 import json
 import math
-import numbers
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -25,8 +24,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from mace import _validate
 from mace._core import __version__ as _mace_version
 from mace.errors import InputError, SimulationError
+from mace.schedule import Schedule
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -163,13 +164,13 @@ class History:
     }
 
     def __post_init__(self) -> None:
-        lengths = set()
         for name in self.COLUMNS:
             arr = np.asarray(getattr(self, name), dtype=self._DTYPES.get(name, np.float64))
             object.__setattr__(self, name, arr)
-            lengths.add(arr.shape)
-        if len(lengths) > 1 or any(len(s) != 1 for s in lengths):
-            raise InputError(f"History columns must be 1-D of equal length, got {lengths}")
+            if arr.ndim != 1:
+                raise _validate.fail_shape(name, "a 1-D array", arr.shape)
+            if arr.shape != self.step.shape:
+                raise _validate.fail_shape(name, f"shape {self.step.shape} like step", arr.shape)
 
     def __len__(self) -> int:
         return int(self.step.shape[0])
@@ -245,9 +246,7 @@ class TuneResult:
             ``(m, ...)`` or the model's batch object) and a float64 ``(m,)`` tensor,
             ``m = min(n, kept)``.
         """
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise InputError(f"n must be an integer >= 1, got {n!r}")
-        return self._best.top(int(n))
+        return self._best.top(_validate.positive_int("n", n))
 
     def plot(self, axes: Any = None) -> tuple[Figure, Any]:
         """Score curves (mean, max, elite threshold) and the loss, against the step.
@@ -265,7 +264,7 @@ class TuneResult:
             fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.6), constrained_layout=True)
         ax_list = list(np.asarray(axes, dtype=object).ravel())
         if not ax_list or len(ax_list) > 2:
-            raise InputError(f"axes must be one Axes or a sequence of 1 or 2, got {len(ax_list)}")
+            raise _validate.fail("axes", "one Axes or a sequence of 1 or 2 Axes", len(ax_list))
         fig = ax_list[0].figure
         h = self.history
         ax = ax_list[0]
@@ -350,12 +349,12 @@ class TuneResult:
         root = Path(path)
         meta_file = root / _META_FILE
         if not meta_file.is_file():
-            raise InputError(f"path {str(root)!r} holds no saved TuneResult ({_META_FILE})")
+            raise InputError(f"path: {str(root)!r} holds no saved TuneResult ({_META_FILE})")
         meta = json.loads(meta_file.read_text())
         version = meta.get("format_version")
         if version != FORMAT_VERSION:
             raise InputError(
-                f"path {str(root)!r} has format_version {version!r}; this mace reads "
+                f"path: {str(root)!r} has format_version {version!r}; this mace reads "
                 f"{FORMAT_VERSION}"
             )
         state = torch.load(root / _STATE_FILE, map_location="cpu", weights_only=True)
@@ -386,12 +385,13 @@ def tune(
     model: Model,
     task: Task,
     *,
-    steps: int,
-    samples: int,
-    resample_every: int,
+    schedule: Schedule | None = None,
+    steps: int | None = None,
+    samples: int | None = None,
+    resample_every: int | None = None,
     batch: int | None = None,
-    quantile: float,
-    lr: float,
+    quantile: float | None = None,
+    lr: float | None = None,
     method: Method = "mace",
     seed: int = 0,
     progress: bool = True,
@@ -427,6 +427,10 @@ def tune(
     Args:
         model: a :class:`Model`; never modified (a deep copy is tuned).
         task: a :class:`Task`.
+        schedule: a :class:`~mace.Schedule` (e.g. a domain's ``schedule``) supplying
+            ``steps``, ``samples``, ``resample_every``, ``batch``, ``quantile`` and ``lr``;
+            any of them given as a keyword overrides it. Without a schedule, all but
+            ``batch`` are required.
         steps: number of gradient steps (``"best"``: number of draws), >= 1.
         samples: samples per draw (N), >= 1.
         resample_every: gradient steps per draw (K), >= 1.
@@ -458,38 +462,47 @@ def tune(
     """
     _check_duck(model, "model", ("sample", "log_prob", "tunable_parameters"))
     _check_duck(task, "task", ("score",))
-    steps = _check_int("steps", steps)
-    samples = _check_int("samples", samples)
-    resample_every = _check_int("resample_every", resample_every)
+    if schedule is not None:
+        if not isinstance(schedule, Schedule):
+            raise _validate.fail("schedule", "a mace.Schedule or None", schedule)
+        given = {"steps": steps, "samples": samples, "resample_every": resample_every,
+                 "quantile": quantile, "lr": lr}  # fmt: skip
+        steps, samples, resample_every, quantile, lr = (
+            getattr(schedule, k) if x is None else x for k, x in given.items()
+        )
+        if batch is None and given["samples"] is None:
+            batch = schedule.batch
+    for name, value in (
+        ("steps", steps),
+        ("samples", samples),
+        ("resample_every", resample_every),
+        ("quantile", quantile),
+        ("lr", lr),
+    ):
+        if value is None:
+            raise _validate.fail(name, "a value (or a schedule=)", value)
+    steps = _validate.positive_int("steps", steps)
+    samples = _validate.positive_int("samples", samples)
+    resample_every = _validate.positive_int("resample_every", resample_every)
     if batch is None:
         batch = max(1, samples // 2)
-    batch = _check_int("batch", batch)
+    batch = _validate.positive_int("batch", batch)
     if batch > samples:
-        raise InputError(f"batch must be <= samples ({samples}), got {batch}")
-    quantile = _check_real("quantile", quantile)
-    if not 0.0 < quantile <= 1.0:
-        raise InputError(f"quantile must be in (0, 1], got {quantile!r}")
-    lr = _check_real("lr", lr)
-    if not lr > 0.0:
-        raise InputError(f"lr must be > 0, got {lr!r}")
-    if not isinstance(method, str) or method not in _METHODS:
-        raise InputError(f"method must be one of {_METHODS}, got {method!r}")
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise InputError(f"seed must be an integer, got {seed!r}")
-    if not -(2**63) <= seed < 2**64:
-        raise InputError(f"seed must be in [-2**63, 2**64), got {seed!r}")
-    seed = int(seed)
+        raise _validate.fail("batch", f"an integer ≤ samples ({samples})", batch)
+    quantile = _validate.real_in("quantile", quantile, 0.0, 1.0, lo_open=True)
+    lr = _validate.positive_real("lr", lr)
+    method = _validate.choice("method", method, _METHODS)
+    seed = _validate.seed("seed", seed)
     if callback is not None and not callable(callback):
-        raise InputError(f"callback must be callable or None, got {type(callback).__name__}")
+        raise _validate.fail("callback", "a callable or None", callback)
     if update_threads is not None:
-        update_threads = _check_int("update_threads", update_threads)
-    if not isinstance(nan_policy, str) or nan_policy not in _NAN_POLICIES:
-        raise InputError(f"nan_policy must be one of {_NAN_POLICIES}, got {nan_policy!r}")
+        update_threads = _validate.positive_int("update_threads", update_threads)
+    nan_policy = _validate.choice("nan_policy", nan_policy, _NAN_POLICIES)
 
     try:
         tuned = copy.deepcopy(model)
     except Exception as e:  # noqa: BLE001 - any failure means the model cannot be tuned
-        raise InputError(f"model must support copy.deepcopy: {type(e).__name__}: {e}") from e
+        raise InputError(f"model: must support copy.deepcopy ({type(e).__name__}: {e})") from e
     params = _tunable(tuned, require_grad=method != "best")
     device = params[0].device if params else torch.device("cpu")
     reference = copy.deepcopy(model) if method == "is" else None
@@ -646,7 +659,7 @@ class _Loop:
                             td = perf()
                             with torch.no_grad():
                                 lp_ref = self.reference.log_prob(x)
-                            _check_log_prob(lp_ref, self.samples, "frozen prior's log_prob")
+                            _check_log_prob(lp_ref, self.samples, "the frozen prior's log_prob")
                             # the θ-independent part of log w: log S + log p(x; θ0)
                             lp_ref = scores.log() + lp_ref.detach().to(index_device, torch.float64)
                             self.t_log_prob += perf() - td
@@ -669,7 +682,7 @@ class _Loop:
                         else:
                             lp = self.model.log_prob(xb)
                             tb = perf()
-                            _check_log_prob(lp, len(chosen), "model.log_prob")
+                            _check_log_prob(lp, len(chosen), "log_prob")
                             if self.method == "mace":
                                 loss = -lp.mean()
                             else:  # "is": self-normalised importance weights, in log space
@@ -875,45 +888,34 @@ def _check_duck(obj: Any, name: str, methods: tuple[str, ...]) -> None:
     if missing:
         wanted = ", ".join(f"{m}()" for m in methods)
         raise InputError(
-            f"{name} must have the methods {wanted}; {type(obj).__name__} lacks "
-            + ", ".join(missing)
+            f"{name}: expected an object with the methods {wanted}, got "
+            f"{type(obj).__name__}, which lacks " + ", ".join(missing)
         )
-
-
-def _check_int(name: str, value: Any, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_real(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise InputError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
 
 
 def _tunable(model: Any, *, require_grad: bool) -> list[Tensor]:
     try:
         params = list(model.tunable_parameters())
     except Exception as e:  # noqa: BLE001 - report any failure as a bad model
-        raise InputError(f"model.tunable_parameters() failed: {type(e).__name__}: {e}") from e
+        raise InputError(f"model: tunable_parameters() failed: {type(e).__name__}: {e}") from e
     for i, p in enumerate(params):
         if not isinstance(p, Tensor):
             raise InputError(
-                f"model.tunable_parameters() must yield tensors; item {i} is {type(p).__name__}"
+                f"model: tunable_parameters() must yield tensors; item {i} is {type(p).__name__}"
             )
     if not require_grad:
         return params
     if not params:
-        raise InputError("model.tunable_parameters() returned no tensors: nothing to tune")
+        raise InputError("model: tunable_parameters() returned no tensors: nothing to tune")
     for i, p in enumerate(params):
         if not (p.is_leaf and p.requires_grad):
             raise InputError(
-                f"model.tunable_parameters() item {i} must be a leaf tensor with requires_grad=True"
+                f"model: tunable_parameters() item {i} must be a leaf tensor with "
+                "requires_grad=True"
             )
     devices = {p.device for p in params}
     if len(devices) > 1:
-        raise InputError(f"model's tunable parameters are on several devices: {devices}")
+        raise InputError(f"model: its tunable parameters are on several devices: {devices}")
     return params
 
 
@@ -922,17 +924,17 @@ def _check_length(x: Any, n: int, step: int) -> None:
         length = int(x.shape[0]) if isinstance(x, Tensor) else len(x)
     except (TypeError, IndexError) as e:
         raise InputError(
-            "model.sample(n) must return a Tensor of shape (n, ...) or an object with "
+            "model: sample(n) must return a Tensor of shape (n, ...) or an object with "
             f"__len__ and __getitem__, got {type(x).__name__}"
         ) from e
     if length != n:
-        raise InputError(f"model.sample({n}) returned {length} samples at step {step}")
+        raise InputError(f"model: sample({n}) returned {length} samples at step {step}")
 
 
 def _check_log_prob(lp: Any, n: int, what: str) -> None:
     if not isinstance(lp, Tensor) or lp.shape != (n,):
         shape = tuple(lp.shape) if isinstance(lp, Tensor) else type(lp).__name__
-        raise InputError(f"{what} must return a tensor of shape ({n},), got {shape}")
+        raise InputError(f"model: {what} must return a tensor of shape ({n},), got {shape}")
 
 
 def _as_scores(raw: Any, n: int, step: int, nan_policy: str) -> tuple[Tensor, int]:
@@ -1084,27 +1086,27 @@ def _restore_model(model: Any, kind: str, tensors: dict[str, Tensor]) -> None:
     if kind == "state_dict":
         if not callable(getattr(model, "load_state_dict", None)):
             raise InputError(
-                f"model ({type(model).__name__}) has no load_state_dict, but the run was saved "
+                f"model: a {type(model).__name__} has no load_state_dict, but the run was saved "
                 "from a state_dict"
             )
         try:
             model.load_state_dict(tensors)
         except (RuntimeError, KeyError, ValueError) as e:
-            raise InputError(f"model does not match the saved state: {e}") from e
+            raise InputError(f"model: does not match the saved state: {e}") from e
         return
     if kind != "tunable_parameters":
-        raise InputError(f"unknown model_state {kind!r} in the saved result")
+        raise InputError(f"path: unknown model_state {kind!r} in the saved result")
     _check_duck(model, "model", ("tunable_parameters",))
     params = list(model.tunable_parameters())
     if len(params) != len(tensors):
         raise InputError(
-            f"model has {len(params)} tunable parameters, the saved run has {len(tensors)}"
+            f"model: has {len(params)} tunable parameters, the saved run has {len(tensors)}"
         )
     for i, p in enumerate(params):
         saved = tensors[str(i)]
         if p.shape != saved.shape:
             raise InputError(
-                f"model tunable parameter {i} has shape {tuple(p.shape)}, saved "
+                f"model: tunable parameter {i} has shape {tuple(p.shape)}, saved "
                 f"{tuple(saved.shape)}"
             )
         with torch.no_grad():

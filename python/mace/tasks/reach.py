@@ -8,9 +8,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from mace import _validate
 from mace.collision import ArmCheck, ArmChecker, Box
-from mace.errors import InputError
-from mace.robots import Panda, UrdfRobot
+from mace.robots import BASE_POSITION, Panda, UrdfRobot
 
 if TYPE_CHECKING:
     from mace.tasks.scenes import Scene
@@ -27,7 +27,7 @@ class ReachTask:
     Args:
         target: ``(3,)`` end-effector target (world frame, m).
         obstacles: :class:`~mace.scoring.Box` obstacles.
-        robot: the arm; default ``Panda(base_position=(−0.6, 0, 0))``, the scenes' placement.
+        robot: the arm; default ``Panda(base_position=mace.robots.BASE_POSITION)``, the scenes'.
         floor, self_collision, margin, geometry: as for :class:`~mace.scoring.ArmChecker`
             (``geometry="hull"``, the default, collides the links' convex hulls).
     """
@@ -42,11 +42,8 @@ class ReachTask:
         margin: float = 0.0,
         geometry: str = "hull",
     ) -> None:
-        t = np.asarray(target, dtype=np.float64)
-        if t.shape != (3,) or not np.all(np.isfinite(t)):
-            raise InputError(f"target: expected 3 finite numbers, got {target!r}")
-        self.target = t
-        self.robot = robot if robot is not None else Panda(base_position=(-0.6, 0.0, 0.0))
+        self.target = _validate.vector("target", target)
+        self.robot = robot if robot is not None else Panda(base_position=BASE_POSITION)
         self.checker = ArmChecker(
             self.robot,
             obstacles,

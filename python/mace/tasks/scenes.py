@@ -11,13 +11,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mace import _validate
 from mace.collision import Box
-from mace.robots import Panda
+from mace.robots import BASE_POSITION, Panda
 
-__all__ = ["BASE_POSITION", "Scene", "open_box", "wall", "window"]
+__all__ = ["BASE_POSITION", "NAMES", "Scene", "box", "get", "wall", "window"]
 
-#: Where the scenes place the robot's base.
-BASE_POSITION = (-0.6, 0.0, 0.0)
+#: The scenes by name: the CLI's ``--scene``, the functions below and ``Scene.name`` agree.
+NAMES = ("wall", "window", "box")
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,7 @@ def window() -> Scene:
     )
 
 
-def open_box(
+def box(
     length: float = 0.26, width: float = 0.2, thickness: float = 0.0025, yaw: float = -math.pi / 4
 ) -> Scene:
     """A thin-walled box open on its local −x side, standing on the floor, rotated by
@@ -86,4 +87,10 @@ def open_box(
         ((0.0, -w / 2, 0.0), (ln, t, w)),
     ]
     boxes = [Box(center + rot @ np.array(p), size, quat) for p, size in plates]
-    return _scene("open_box", boxes, (float(center[0]), float(center[1]), float(center[2])))
+    return _scene("box", boxes, (float(center[0]), float(center[1]), float(center[2])))
+
+
+def get(name: str) -> Scene:
+    """The scene ``name``, one of :data:`NAMES` (a fresh :class:`Scene`)."""
+    _validate.choice("scene", name, NAMES)
+    return {"wall": wall, "window": window, "box": box}[name]()

@@ -1,0 +1,70 @@
+"""Helpers the domains share (not a domain: no domain-specific choices here)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+__all__ = ["Trainer", "ik_summary", "seeded_sample", "vae_summary"]
+
+
+def seeded_sample(model: Any, n: int, seed: int | torch.Generator) -> Any:
+    """``model.sample(n)`` from a generator seeded with ``seed`` (or the given generator),
+    without touching torch's global RNG. Models whose ``sample`` takes no ``generator``
+    are drawn inside a forked global RNG seeded the same way."""
+    gen = seed if isinstance(seed, torch.Generator) else torch.Generator().manual_seed(seed)
+    with torch.inference_mode():
+        try:
+            return model.sample(n, generator=gen)
+        except TypeError:
+            with contextlib.ExitStack() as stack:
+                stack.enter_context(torch.random.fork_rng(devices=[]))
+                torch.manual_seed(int(gen.initial_seed()))
+                return model.sample(n)
+
+
+@dataclass(frozen=True)
+class Trainer:
+    """A ``mace train <name>`` command: the shipped prior's settings and how to train it.
+
+    Attributes:
+        name: the prior's name (and of its weights file, ``<name>.pt``).
+        help, description: the CLI's short and long help.
+        config: the shipped settings (a dataclass instance; every int / float / str / bool
+            field becomes a ``--field-name`` option).
+        train: ``train(config, out_dir, resume=..., progress=...) -> result``.
+        summary: one line about the result (iterations, time, final loss, held-out figure).
+    """
+
+    name: str
+    help: str
+    description: str
+    config: Any
+    train: Callable[..., Any]
+    summary: Callable[[Any], str]
+    #: Options where 0 on the command line means None (e.g. "all points").
+    zero_is_none: tuple[str, ...] = ()
+
+
+def vae_summary(result: Any) -> str:
+    """The closing line of ``mace train`` for a point-cloud VAE (or the CVAE)."""
+    n = max(len(result.history), 1)
+    return (
+        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
+        f"{result.train_time_s / n:.3f} s/it, final loss {result.final_loss:.4f}, "
+        f"held-out Chamfer {result.heldout_chamfer}"
+    )
+
+
+def ik_summary(result: Any) -> str:
+    """The closing line of ``mace train panda-ik``."""
+    n = max(len(result.history), 1)
+    return (
+        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
+        f"{result.train_time_s / n:.3f} s/it, final nll {result.final_loss:.4f}, "
+        f"held-out log-likelihood {result.heldout_log_likelihood}"
+    )

@@ -1,0 +1,196 @@
+"""The completion domain: held-out boxes cut by random planes, the shipped ``boxes`` prior.
+
+Observations: box ``seed + i`` of the held-out stream (``mace.data.boxes(1, seed=HELDOUT_SEED +
+seed + i)``, seeds the training never used) cut by ``mace.data.random_cut(box, seed=seed + i)``.
+Task: :class:`mace.tasks.CompletionTask` — the seed's ``exp(−τ·CD_k(cut sample, partial))``
+with k = 5, τ = 0.1; a scan read from a file without its cut plane is scored with the
+one-sided Chamfer from the observation to the whole sample (see
+:class:`~mace.tasks.CompletionTask`).
+Metrics (of 256 samples): mean score; Chamfer (k = 1) to the truth of the first 64, mean and
+best; diversity (mean pairwise Chamfer) of the first 16.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from mace import _validate as v
+from mace import data, plots, priors, tasks
+from mace.domains._base import Domain, Observation, Run
+from mace.domains._common import seeded_sample
+from mace.metrics import chamfer_to_truth, diversity
+from mace.schedule import Schedule
+
+__all__ = ["DOMAIN", "HELDOUT_SEED", "SCHEDULE", "CompletionDomain", "CutBox"]
+
+#: Seeds of the held-out boxes start here (training uses seeds 0 and 1_000_003).
+HELDOUT_SEED = 2_000_000
+#: The seed's completion schedule (appendix C).
+SCHEDULE = Schedule(
+    steps=4000, samples=256, resample_every=128, batch=128, quantile=1 / 32, lr=1e-3
+)
+
+
+@dataclass(frozen=True)
+class CutBox(Observation):
+    """A partial cloud ``(M, 3)`` and the plane that cut it (None for a real scan)."""
+
+    partial: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    plane: data.Plane | None = None
+
+
+@dataclass(frozen=True)
+class CompletionDomain(Domain):
+    """Point-cloud completion (see the module doc).
+
+    Attributes:
+        k, tau: of the Chamfer score (seed: 5, 0.1).
+        draws: samples drawn per model for the metrics.
+    """
+
+    name: ClassVar[str] = "completion"
+    title: ClassVar[str] = "point-cloud completion: a whole box from a partial cloud"
+    schedule: ClassVar[Schedule] = SCHEDULE
+    methods: ClassVar[tuple[str, ...]] = ("prior", "mace")
+
+    k: int = 5
+    tau: float = 0.1
+    draws: int = 256
+
+    observation_help: ClassVar[str] = (
+        "FILE: a partial cloud, .ply / .pcd / .xyz / .npy. Give the cut plane with --plane "
+        "NX NY NZ OFFSET (kept side: normal · p > offset) if it is known; without it the score "
+        "is exp(-tau * one-sided Chamfer from the scan to the whole sample)."
+    )
+
+    def add_arguments(self, parser: Any, command: str) -> None:
+        if command == "infer":
+            parser.add_argument(
+                "--plane",
+                nargs=4,
+                type=float,
+                default=None,
+                metavar=("NX", "NY", "NZ", "OFFSET"),
+                help="the cut plane of the scan, if known",
+            )
+
+    def from_arguments(self, args: Any, command: str) -> tuple[Domain, dict[str, Any]]:
+        plane = getattr(args, "plane", None)
+        return self, ({} if plane is None else {"plane": (plane[:3], plane[3])})
+
+    def prior(self, observation: Observation | None = None) -> Any:
+        return priors.load("boxes")
+
+    def observations(self, n: int, seed: int = 0) -> list[Observation]:
+        n = v.positive_int("n", n)
+        seed = v.seed("seed", seed)
+        out: list[Observation] = []
+        for i in range(n):
+            s = seed + i
+            truth = data.boxes(1, seed=HELDOUT_SEED + s)[0]
+            partial, plane = data.random_cut(truth, seed=s)
+            out.append(
+                CutBox(
+                    name=f"box {HELDOUT_SEED + s}, cut {s}",
+                    group="cut boxes",
+                    truth=truth,
+                    seed=s,
+                    partial=partial,
+                    plane=plane,
+                )
+            )
+        return out
+
+    def task(self, observation: Observation) -> tasks.CompletionTask:
+        o = _cut(observation)
+        return tasks.CompletionTask(o.partial, o.plane, k=self.k, tau=self.tau)
+
+    def draw(self, model: Any, observation: Observation, seed: int) -> Any:
+        return seeded_sample(model, self.draws, seed)
+
+    def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
+        points = getattr(samples, "points", samples)
+        row = {"mean score": float(self.task(observation).score(samples).mean())}
+        if observation.truth is not None:
+            to_gt = chamfer_to_truth(points[:64], observation.truth)
+            row["CD to truth (mean)"] = float(to_gt.mean())
+            row["CD to truth (best)"] = float(to_gt.min())
+        row["diversity"] = diversity(points[:16])
+        return row
+
+    def describe(self, observation: Observation, schedule: Schedule) -> str:
+        o = _cut(observation)
+        return (
+            f"completion, {o.name}: {len(o.partial)} observed points, tuned {schedule.describe()}"
+        )
+
+    def figures(self, observation: Observation, runs: Mapping[str, Run], out: Path) -> list[str]:
+        o = _cut(observation)
+        files = []
+        if o.truth is not None:
+            fig, _ = plots.plot_clouds(
+                o.truth,
+                observation=o.partial,
+                suptitle=f"ground truth ({o.name}) with the observation ({len(o.partial)} points)",
+            )
+        else:
+            fig, _ = plots.plot_clouds(
+                o.partial[None], suptitle=f"observation ({o.name}, {len(o.partial)} points)"
+            )
+        files.append(plots.save(fig, out / "truth.png"))
+        task = self.task(o)
+        for m, r in runs.items():
+            if r.samples is None:
+                continue
+            score = float(task.score(r.samples).mean())
+            what = "prior" if m == "prior" else f"posterior ({self.label(m)})"
+            fig, _ = plots.plot_clouds(
+                r.samples,
+                observation=o.partial,
+                suptitle=f"{what}: 8 samples, mean score {score:.3f}",
+            )
+            name = "prior" if m == "prior" else ("posterior" if m == "mace" else f"posterior-{m}")
+            files.append(plots.save(fig, out / f"{name}.png"))
+        for m, r in runs.items():
+            if r.result is not None:
+                name = "scores" if m == "mace" else f"scores-{m}"
+                fig, _ = r.result.plot()
+                fig.suptitle(f"completion, {o.name}: {self.label(m)} score per step")
+                files.append(plots.save(fig, out / f"{name}.png"))
+        return files
+
+    def load_observation(self, path: str | Path, plane: Any = None, **options: Any) -> Observation:
+        """A partial cloud from a .ply / .pcd / .xyz / .npy file. ``plane`` — a
+        :class:`mace.data.Plane` or ``(normal, offset)`` — is the cut that produced it, when
+        known; without it the score is the one-sided Chamfer from the scan to the sample."""
+        if plane is not None and not isinstance(plane, data.Plane):
+            normal, offset = plane
+            plane = data.Plane(np.asarray(normal, dtype=np.float64), float(offset))
+        partial = data.read_cloud(path, **options)
+        return CutBox(name=Path(path).name, group="observed", partial=partial, plane=plane)
+
+    def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
+        pts = getattr(samples, "points", samples)
+        arr = torch.as_tensor(pts).detach().cpu().numpy().astype(np.float32)
+        out.mkdir(parents=True, exist_ok=True)
+        np.save(out / "samples.npy", arr)
+        files = [str(out / "samples.npy")]
+        for i in range(min(8, len(arr))):
+            files.append(str(data.write_cloud(out / f"sample-{i:03d}.ply", arr[i])))
+        return files
+
+
+def _cut(observation: Observation) -> CutBox:
+    if not isinstance(observation, CutBox):
+        raise v.fail("observation", "a completion observation (CutBox)", type(observation).__name__)
+    return observation
+
+
+#: The completion domain with the paper's settings.
+DOMAIN = CompletionDomain()

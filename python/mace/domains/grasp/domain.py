@@ -1,0 +1,245 @@
+"""The grasping domain: held-out procedural airplanes grasped by five fingers.
+
+Observations: airplane ``seed + i`` of the held-out stream (``mace.data.airplanes(·,
+seed=HELDOUT_SEED)``, in its canonical pose, as ShapeNet's test objects are), grasped with each
+finger layout of :attr:`GraspDomain.layouts`: ``"default"`` (the training layout) and ``"ood"``
+(a finger onto the tail, where the training layout never had one).
+Task: :class:`mace.tasks.GraspTask` (depth form, radius 0.04).
+Methods: the shipped ``airplanes`` prior; MACE with the seed's schedule (T=2500, N=256, K=32,
+B=128, Adam 2e-4, q=1/16, latent proxy); the CVAE baseline (``mace.baselines.load(
+"airplanes-cvae")``) conditioned on the observed contacts — trained with the default layout
+only, so under ``"ood"`` its condition is out of distribution.
+Metrics (of 64 samples): mean grasp score; Chamfer (k = 1) to the truth, mean and best;
+diversity (mean pairwise Chamfer) of the first 16.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from mace import _validate as v
+from mace import baselines, data, plots, priors, tasks
+from mace.domains._base import Domain, Observation, Run
+from mace.domains._common import seeded_sample
+from mace.metrics import chamfer_to_truth, diversity
+from mace.models.cvae import contact_condition
+from mace.schedule import Schedule
+
+__all__ = ["DOMAIN", "HELDOUT_SEED", "LAYOUTS", "SCHEDULE", "Grasp", "GraspDomain"]
+
+#: Seed of the held-out airplanes (training uses seeds 0 and 1_000_003).
+HELDOUT_SEED = 2_000_000
+#: The seed's grasping schedule (appendix A).
+SCHEDULE = Schedule(steps=2500, samples=256, resample_every=32, batch=128, quantile=1 / 16, lr=2e-4)
+#: The finger layouts of the experiments.
+LAYOUTS = ("default", "ood")
+
+
+@dataclass(frozen=True)
+class Grasp(Observation):
+    """A grasp: the layout's finger directions and, for a real grasp read from a file, the
+    observed contacts (:class:`mace.data.Contacts`; None when ``truth`` is grasped)."""
+
+    layout: Any = "default"
+    radius: float = 0.04
+    contacts: Any = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
+class GraspDomain(Domain):
+    """Shape from grasping (see the module doc).
+
+    Attributes:
+        layouts: finger layouts of the observations (``"default"``, ``"ood"``).
+        draws: samples drawn per model for the metrics.
+        radius: finger radius.
+    """
+
+    name: ClassVar[str] = "grasp"
+    title: ClassVar[str] = "shape from grasping: an airplane from five finger contacts"
+    schedule: ClassVar[Schedule] = SCHEDULE
+    methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "cvae")
+    baselines: ClassVar[tuple[str, ...]] = ("cvae",)
+    eval_observations: ClassVar[int] = 20
+
+    layouts: tuple[str, ...] = ("default",)
+    draws: int = 64
+    radius: float = 0.04
+
+    def label(self, method: str) -> str:
+        return "CVAE" if method == "cvae" else super().label(method)
+
+    observation_help: ClassVar[str] = (
+        'FILE: finger contacts as JSON, {"fingers": "default" | "ood" | [[dx, dy, dz], ...], '
+        '"radius": 0.04, "contacts": [[x, y, z] or null per finger]} (or "depths" instead of '
+        '"contacts"); see mace.data.read_contacts.'
+    )
+
+    def add_arguments(self, parser: Any, command: str) -> None:
+        if command == "demo":
+            parser.add_argument(
+                "--ood", action="store_true", help="the out-of-distribution finger layout"
+            )
+        elif command == "eval":
+            parser.add_argument(
+                "--layouts",
+                nargs="+",
+                default=list(LAYOUTS),
+                choices=LAYOUTS,
+                help="finger layouts (default: both)",
+            )
+            parser.add_argument(
+                "--samples",
+                type=int,
+                default=None,
+                help=f"samples per method and object (default {self.draws})",
+            )
+
+    def from_arguments(self, args: Any, command: str) -> tuple[Domain, dict[str, Any]]:
+        if command == "demo":
+            return self.configured(layouts=("ood",) if args.ood else ("default",)), {}
+        if command == "eval":
+            return self.configured(layouts=tuple(args.layouts), draws=args.samples), {}
+        return self, {}
+
+    def prior(self, observation: Observation | None = None) -> Any:
+        return priors.load("airplanes")
+
+    def observations(self, n: int, seed: int = 0) -> list[Observation]:
+        n = v.positive_int("n", n)
+        seed = v.nonneg_int("seed", seed)
+        for layout in self.layouts:
+            v.choice("layouts", layout, LAYOUTS)
+        clouds = data.airplanes(seed + n, seed=HELDOUT_SEED)[seed:]
+        return [
+            Grasp(
+                name=f"airplane {seed + i}, {layout} fingers",
+                group=f"{layout} fingers",
+                truth=clouds[i],
+                seed=seed + i,
+                layout=layout,
+                radius=self.radius,
+            )
+            for layout in self.layouts
+            for i in range(n)
+        ]
+
+    def task(self, observation: Observation) -> tasks.GraspTask:
+        o = _grasp(observation)
+        if o.contacts is not None:
+            return tasks.GraspTask.from_observation(o.contacts)
+        return tasks.GraspTask(o.truth, fingers=o.layout, radius=o.radius)
+
+    def draw(self, model: Any, observation: Observation, seed: int) -> Any:
+        return seeded_sample(model, self.draws, seed)
+
+    def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
+        points = getattr(samples, "points", samples)
+        row = {"mean score": float(self.task(observation).score(points).mean())}
+        if observation.truth is not None:
+            to_gt = chamfer_to_truth(points, observation.truth)
+            row["CD to truth (mean)"] = float(to_gt.mean())
+            row["CD to truth (best)"] = float(to_gt.min())
+        row["diversity"] = diversity(points[:16])
+        return row
+
+    def baseline(
+        self, method: str, observation: Observation, task: Any, seed: int, runs: Mapping[str, Run]
+    ) -> Run:
+        if method != "cvae":
+            return super().baseline(method, observation, task, seed, runs)
+        model = _shipped_cvae()
+        t0 = time.perf_counter()
+        c = contact_condition(task.contacts, task.observation[1])
+        gen = torch.Generator().manual_seed(seed)
+        with torch.inference_mode():
+            points = model.sample(c, self.draws, generator=gen)
+        return Run("cvae", points, time.perf_counter() - t0)
+
+    def describe(self, observation: Observation, schedule: Schedule) -> str:
+        task = self.task(observation)
+        hits = int(task.observation[1].sum())
+        return (
+            f"grasp, {observation.name} ({hits}/{task.fingers} touched): "
+            f"tuned {schedule.describe()}"
+        )
+
+    def figures(self, observation: Observation, runs: Mapping[str, Run], out: Path) -> list[str]:
+        o = _grasp(observation)
+        task = self.task(o)
+        fingers = (task.contacts, task.directions, task.radius)
+        files = []
+        if o.truth is not None:
+            fig, _ = plots.plot_clouds(
+                o.truth, fingers=fingers, suptitle=f"ground truth ({o.name}) and the grasp"
+            )
+            files.append(plots.save(fig, out / "truth.png"))
+        names = {"prior": "prior", "mace": "posterior", "cvae": "cvae"}
+        for m, r in runs.items():
+            if r.samples is None:
+                continue
+            points = getattr(r.samples, "points", r.samples)
+            score = float(task.score(points).mean())
+            what = {"prior": "prior", "cvae": "CVAE baseline"}.get(
+                m, f"posterior ({self.label(m)})"
+            )
+            fig, _ = plots.plot_clouds(
+                points,
+                fingers=fingers,
+                suptitle=f"{what}, {o.group}: 8 samples, mean score {score:.3f}",
+            )
+            files.append(plots.save(fig, out / f"{names.get(m, f'posterior-{m}')}.png"))
+        for m, r in runs.items():
+            if r.result is not None:
+                fig, _ = r.result.plot()
+                fig.suptitle(f"grasp, {o.name}: {self.label(m)} score per step")
+                name = "scores" if m == "mace" else f"scores-{m}"
+                files.append(plots.save(fig, out / f"{name}.png"))
+        return files
+
+    def load_observation(self, path: str | Path, **options: Any) -> Observation:
+        """Finger contacts from a JSON file (:func:`mace.data.read_contacts`)."""
+        c = data.read_contacts(path)
+        return Grasp(
+            name=Path(path).name,
+            group="observed",
+            layout=c.directions,
+            radius=c.radius,
+            contacts=c,
+        )
+
+    def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
+        pts = getattr(samples, "points", samples)
+        arr = torch.as_tensor(pts).detach().cpu().numpy().astype(np.float32)
+        out.mkdir(parents=True, exist_ok=True)
+        np.save(out / "samples.npy", arr)
+        files = [str(out / "samples.npy")]
+        for i in range(min(8, len(arr))):
+            files.append(str(data.write_cloud(out / f"sample-{i:03d}.ply", arr[i])))
+        return files
+
+
+_CVAE: list[Any] = []
+
+
+def _shipped_cvae() -> Any:
+    if not _CVAE:
+        _CVAE.append(baselines.load("airplanes-cvae"))
+    return _CVAE[0]
+
+
+def _grasp(observation: Observation) -> Grasp:
+    if not isinstance(observation, Grasp):
+        raise v.fail("observation", "a grasp observation (Grasp)", type(observation).__name__)
+    return observation
+
+
+#: The grasping domain with the paper's settings.
+DOMAIN = GraspDomain()
