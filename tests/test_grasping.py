@@ -40,9 +40,6 @@ def test_plot_clouds_draws_the_fingers(tmp_path):
     assert (tmp_path / "f.png").stat().st_size > 1000
 
 
-HELDOUT_SEED = 2_000_000
-
-
 def test_the_cvae_is_a_baseline_not_a_prior():
     from mace import priors
 
@@ -61,7 +58,7 @@ def test_shipped_cvae_fits_in_distribution_and_breaks_out_of_it():
     assert cvae.metadata["format"] == "mace-contact-cvae/2"
     assert not any(p.requires_grad for p in cvae.parameters())
     scores = {"default": [], "ood": []}
-    for i, gt in enumerate(data.airplanes(3, seed=HELDOUT_SEED)):
+    for i, gt in enumerate(data.airplanes(3, seed=data.HELDOUT_SEED)):
         for layout in scores:
             task = GraspTask(gt, fingers=layout)
             c = contact_condition(task.contacts, task.observation[1])

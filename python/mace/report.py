@@ -57,10 +57,12 @@ def format_timing(label: str, timings: Mapping[str, float]) -> str:
 
 
 def tuning_timing(result: Any, total_s: float | None = None) -> dict[str, float]:
-    """Where a :class:`~mace.TuneResult`'s time went: sampling, scoring, the update
-    (log-likelihood + optimiser), the loop's own overhead, and ``total_s`` if given."""
+    """Where a :class:`~mace.TuneResult`'s time went: the whole tuning, and in it sampling,
+    scoring, the update (log-likelihood + optimiser) and the loop's own overhead; then
+    ``total_s`` (e.g. the whole demo, with the other methods and the metrics) if given."""
     tm = result.timings
     out = {
+        "tuning": tm["total"],
         "sample": tm["sample"],
         "score": tm["score"],
         "update": tm["log_prob"] + tm["optimizer"],

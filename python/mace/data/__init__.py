@@ -15,7 +15,13 @@ from mace.data.io import (
 )
 from mace.data.shapenet import ShapeNetClouds
 
+#: First seed of the held-out objects the domains evaluate on: training draws its clouds with
+#: ``seed`` (0) and its held-out reconstruction set with ``seed + 1_000_003``, so seeds from
+#: here on were never seen by a shipped prior.
+HELDOUT_SEED = 2_000_000
+
 __all__ = [
+    "HELDOUT_SEED",
     "BoxParams",
     "Contacts",
     "Plane",

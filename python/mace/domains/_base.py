@@ -103,14 +103,14 @@ class Evaluation:
 
     def tables(self) -> str:
         """One text table per group."""
-        return "\n\n".join(
-            report.format_table(
-                t,
-                f"{self.domain}, {g}: {self.observations} observation(s) "
-                f"× {len(self.seeds)} seed(s)",
-            )
-            for g, t in self.summary.items()
-        )
+        out = []
+        for g, t in self.summary.items():
+            first = next(iter(self.per_observation[g].values()))
+            runs = len(next(iter(first.values()), []))
+            n = runs // max(len(self.seeds), 1)
+            title = f"{self.domain}, {g}: {n} observation(s) × {len(self.seeds)} seed(s)"
+            out.append(report.format_table(t, title))
+        return "\n\n".join(out)
 
 
 @dataclass(frozen=True)
@@ -279,6 +279,22 @@ class Domain:
         row = dict(self.sample_metrics(self.samples(run, observation, seed), observation))
         row["time s"] = run.time_s + run.draw_s
         return row
+
+    def score_figures(
+        self, runs: Mapping[str, Run], out: Path, what: str, prefix: str = ""
+    ) -> list[str]:
+        """The score curve of every tuned run: ``<prefix>scores.png`` for MACE,
+        ``<prefix>scores-<method>.png`` for the others, titled ``"<what>: <method> ..."``."""
+        from mace import plots
+
+        files = []
+        for m, r in runs.items():
+            if r.result is not None:
+                fig, _ = r.result.plot()
+                fig.suptitle(f"{what}: {self.label(m)} score per step")
+                name = "scores" if m == "mace" else f"scores-{m}"
+                files.append(plots.save(fig, out / f"{prefix}{name}.png"))
+        return files
 
     def describe(self, observation: Observation, schedule: Schedule) -> str:
         """The title of a demo's table."""

@@ -5,11 +5,23 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
-__all__ = ["Trainer", "ik_summary", "seeded_sample", "vae_summary"]
+from mace import data
+from mace.metrics import chamfer_to_truth, diversity
+
+__all__ = [
+    "Trainer",
+    "cloud_metrics",
+    "ik_summary",
+    "save_clouds",
+    "seeded_sample",
+    "vae_summary",
+]
 
 
 def seeded_sample(model: Any, n: int, seed: int | torch.Generator) -> Any:
@@ -68,3 +80,28 @@ def ik_summary(result: Any) -> str:
         f"{result.train_time_s / n:.3f} s/it, final nll {result.final_loss:.4f}, "
         f"held-out log-likelihood {result.heldout_log_likelihood}"
     )
+
+
+def cloud_metrics(scores: Any, points: Any, truth: Any | None) -> dict[str, float]:
+    """The point-cloud domains' metrics: mean score; Chamfer (k = 1) of the first 64 clouds
+    to the truth, mean and best (when the truth is known); diversity of the first 16."""
+    row = {"mean score": float(torch.as_tensor(scores).mean())}
+    if truth is not None:
+        to_gt = chamfer_to_truth(points[:64], truth)
+        row["CD to truth (mean)"] = float(to_gt.mean())
+        row["CD to truth (best)"] = float(to_gt.min())
+    row["diversity"] = diversity(points[:16])
+    return row
+
+
+def save_clouds(samples: Any, out: Path, ply: int = 8) -> list[str]:
+    """Posterior clouds into ``out``: all of them as ``samples.npy`` ``(n, N, 3)`` float32,
+    the first ``ply`` as ``sample-000.ply`` … (any point-cloud viewer opens them)."""
+    pts = getattr(samples, "points", samples)
+    arr = torch.as_tensor(pts).detach().cpu().numpy().astype(np.float32)
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "samples.npy", arr)
+    files = [str(out / "samples.npy")]
+    for i in range(min(ply, len(arr))):
+        files.append(str(data.write_cloud(out / f"sample-{i:03d}.ply", arr[i])))
+    return files

@@ -1,7 +1,8 @@
 """The completion domain: held-out boxes cut by random planes, the shipped ``boxes`` prior.
 
-Observations: box ``seed + i`` of the held-out stream (``mace.data.boxes(1, seed=HELDOUT_SEED +
-seed + i)``, seeds the training never used) cut by ``mace.data.random_cut(box, seed=seed + i)``.
+Observations: box ``seed + i`` of the held-out stream (``mace.data.boxes(1,
+seed=mace.data.HELDOUT_SEED + seed + i)``, seeds the training never used) cut by
+``mace.data.random_cut(box, seed=seed + i)``.
 Task: :class:`mace.tasks.CompletionTask` — the seed's ``exp(−τ·CD_k(cut sample, partial))``
 with k = 5, τ = 0.1; a scan read from a file without its cut plane is scored with the
 one-sided Chamfer from the observation to the whole sample (see
@@ -18,19 +19,15 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-import torch
 
 from mace import _validate as v
 from mace import data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
-from mace.domains._common import seeded_sample
-from mace.metrics import chamfer_to_truth, diversity
+from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
 from mace.schedule import Schedule
 
-__all__ = ["DOMAIN", "HELDOUT_SEED", "SCHEDULE", "CompletionDomain", "CutBox"]
+__all__ = ["DOMAIN", "SCHEDULE", "CompletionDomain", "CutBox"]
 
-#: Seeds of the held-out boxes start here (training uses seeds 0 and 1_000_003).
-HELDOUT_SEED = 2_000_000
 #: The seed's completion schedule (appendix C).
 SCHEDULE = Schedule(
     steps=4000, samples=256, resample_every=128, batch=128, quantile=1 / 32, lr=1e-3
@@ -93,11 +90,11 @@ class CompletionDomain(Domain):
         out: list[Observation] = []
         for i in range(n):
             s = seed + i
-            truth = data.boxes(1, seed=HELDOUT_SEED + s)[0]
+            truth = data.boxes(1, seed=data.HELDOUT_SEED + s)[0]
             partial, plane = data.random_cut(truth, seed=s)
             out.append(
                 CutBox(
-                    name=f"box {HELDOUT_SEED + s}, cut {s}",
+                    name=f"box {data.HELDOUT_SEED + s}, cut {s}",
                     group="cut boxes",
                     truth=truth,
                     seed=s,
@@ -116,13 +113,7 @@ class CompletionDomain(Domain):
 
     def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
         points = getattr(samples, "points", samples)
-        row = {"mean score": float(self.task(observation).score(samples).mean())}
-        if observation.truth is not None:
-            to_gt = chamfer_to_truth(points[:64], observation.truth)
-            row["CD to truth (mean)"] = float(to_gt.mean())
-            row["CD to truth (best)"] = float(to_gt.min())
-        row["diversity"] = diversity(points[:16])
-        return row
+        return cloud_metrics(self.task(observation).score(samples), points, observation.truth)
 
     def describe(self, observation: Observation, schedule: Schedule) -> str:
         o = _cut(observation)
@@ -157,12 +148,7 @@ class CompletionDomain(Domain):
             )
             name = "prior" if m == "prior" else ("posterior" if m == "mace" else f"posterior-{m}")
             files.append(plots.save(fig, out / f"{name}.png"))
-        for m, r in runs.items():
-            if r.result is not None:
-                name = "scores" if m == "mace" else f"scores-{m}"
-                fig, _ = r.result.plot()
-                fig.suptitle(f"completion, {o.name}: {self.label(m)} score per step")
-                files.append(plots.save(fig, out / f"{name}.png"))
+        files += self.score_figures(runs, out, f"completion, {o.name}")
         return files
 
     def load_observation(self, path: str | Path, plane: Any = None, **options: Any) -> Observation:
@@ -176,14 +162,7 @@ class CompletionDomain(Domain):
         return CutBox(name=Path(path).name, group="observed", partial=partial, plane=plane)
 
     def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
-        pts = getattr(samples, "points", samples)
-        arr = torch.as_tensor(pts).detach().cpu().numpy().astype(np.float32)
-        out.mkdir(parents=True, exist_ok=True)
-        np.save(out / "samples.npy", arr)
-        files = [str(out / "samples.npy")]
-        for i in range(min(8, len(arr))):
-            files.append(str(data.write_cloud(out / f"sample-{i:03d}.ply", arr[i])))
-        return files
+        return save_clouds(samples, out)
 
 
 def _cut(observation: Observation) -> CutBox:

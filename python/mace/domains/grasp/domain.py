@@ -1,9 +1,9 @@
 """The grasping domain: held-out procedural airplanes grasped by five fingers.
 
 Observations: airplane ``seed + i`` of the held-out stream (``mace.data.airplanes(·,
-seed=HELDOUT_SEED)``, in its canonical pose, as ShapeNet's test objects are), grasped with each
-finger layout of :attr:`GraspDomain.layouts`: ``"default"`` (the training layout) and ``"ood"``
-(a finger onto the tail, where the training layout never had one).
+seed=mace.data.HELDOUT_SEED)``, in its canonical pose, as ShapeNet's test objects are),
+grasped with each finger layout of :attr:`GraspDomain.layouts`: ``"default"`` (the training
+layout) and ``"ood"`` (a finger onto the tail, where the training layout never had one).
 Task: :class:`mace.tasks.GraspTask` (depth form, radius 0.04).
 Methods: the shipped ``airplanes`` prior; MACE with the seed's schedule (T=2500, N=256, K=32,
 B=128, Adam 2e-4, q=1/16, latent proxy); the CVAE baseline (``mace.baselines.load(
@@ -21,21 +21,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-import numpy as np
 import torch
 
 from mace import _validate as v
 from mace import baselines, data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
-from mace.domains._common import seeded_sample
-from mace.metrics import chamfer_to_truth, diversity
+from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
 from mace.models.cvae import contact_condition
 from mace.schedule import Schedule
 
-__all__ = ["DOMAIN", "HELDOUT_SEED", "LAYOUTS", "SCHEDULE", "Grasp", "GraspDomain"]
+__all__ = ["DOMAIN", "LAYOUTS", "SCHEDULE", "Grasp", "GraspDomain"]
 
-#: Seed of the held-out airplanes (training uses seeds 0 and 1_000_003).
-HELDOUT_SEED = 2_000_000
 #: The seed's grasping schedule (appendix A).
 SCHEDULE = Schedule(steps=2500, samples=256, resample_every=32, batch=128, quantile=1 / 16, lr=2e-4)
 #: The finger layouts of the experiments.
@@ -117,7 +113,7 @@ class GraspDomain(Domain):
         seed = v.nonneg_int("seed", seed)
         for layout in self.layouts:
             v.choice("layouts", layout, LAYOUTS)
-        clouds = data.airplanes(seed + n, seed=HELDOUT_SEED)[seed:]
+        clouds = data.airplanes(seed + n, seed=data.HELDOUT_SEED)[seed:]
         return [
             Grasp(
                 name=f"airplane {seed + i}, {layout} fingers",
@@ -142,13 +138,7 @@ class GraspDomain(Domain):
 
     def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
         points = getattr(samples, "points", samples)
-        row = {"mean score": float(self.task(observation).score(points).mean())}
-        if observation.truth is not None:
-            to_gt = chamfer_to_truth(points, observation.truth)
-            row["CD to truth (mean)"] = float(to_gt.mean())
-            row["CD to truth (best)"] = float(to_gt.min())
-        row["diversity"] = diversity(points[:16])
-        return row
+        return cloud_metrics(self.task(observation).score(points), points, observation.truth)
 
     def baseline(
         self, method: str, observation: Observation, task: Any, seed: int, runs: Mapping[str, Run]
@@ -196,12 +186,7 @@ class GraspDomain(Domain):
                 suptitle=f"{what}, {o.group}: 8 samples, mean score {score:.3f}",
             )
             files.append(plots.save(fig, out / f"{names.get(m, f'posterior-{m}')}.png"))
-        for m, r in runs.items():
-            if r.result is not None:
-                fig, _ = r.result.plot()
-                fig.suptitle(f"grasp, {o.name}: {self.label(m)} score per step")
-                name = "scores" if m == "mace" else f"scores-{m}"
-                files.append(plots.save(fig, out / f"{name}.png"))
+        files += self.score_figures(runs, out, f"grasp, {o.name}")
         return files
 
     def load_observation(self, path: str | Path, **options: Any) -> Observation:
@@ -216,14 +201,7 @@ class GraspDomain(Domain):
         )
 
     def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
-        pts = getattr(samples, "points", samples)
-        arr = torch.as_tensor(pts).detach().cpu().numpy().astype(np.float32)
-        out.mkdir(parents=True, exist_ok=True)
-        np.save(out / "samples.npy", arr)
-        files = [str(out / "samples.npy")]
-        for i in range(min(8, len(arr))):
-            files.append(str(data.write_cloud(out / f"sample-{i:03d}.ply", arr[i])))
-        return files
+        return save_clouds(samples, out)
 
 
 _CVAE: list[Any] = []

@@ -26,7 +26,9 @@ Protocol (seed appendix B):
 Metrics over the batches: the end-effector distance of the answers (mean, std; batches
 without a collision-free answer are left out and counted in "answers"), the fraction of
 batches answered within ``tol`` (1 mm), the collision-free fraction and mean score of all the
-configurations drawn.
+configurations drawn (not defined for the solvers, whose samples are one answer per batch).
+"time s" is the inference: tuning + drawing for MACE, drawing for the prior, solving for the
+numerical baseline, drawing + checking + solving for MACE + refinement.
 """
 
 from __future__ import annotations
@@ -232,13 +234,14 @@ class ReachDomain(Domain):
         valid = a["valid"]
         nvalid = max(int(valid.sum()), 1)
         score = np.where(a["free"], np.exp(-np.where(np.isfinite(a["dist"]), a["dist"], 0)), 0.0)
+        answers_only = a["q"].shape[1] == 1  # a solver's answers, not a model's draw
         return {
             "ee dist mean (m)": float(finite.mean()) if finite.size else math.nan,
             "ee dist std (m)": float(finite.std()) if finite.size else math.nan,
             "answers (frac)": finite.size / len(best),
             f"within {self.tol * 1000:g} mm": float(np.mean(best <= self.tol)),
-            "free frac (samples)": float(a["free"].sum() / nvalid),
-            "mean score": float(score[valid].sum() / nvalid),
+            "free frac (samples)": math.nan if answers_only else float(a["free"].sum() / nvalid),
+            "mean score": math.nan if answers_only else float(score[valid].sum() / nvalid),
         }
 
     def best_configurations(self, samples: Any, observation: Observation) -> np.ndarray:
@@ -335,12 +338,7 @@ class ReachDomain(Domain):
                 camera=CAMERAS.get(sc.name, (1.6, 35.0, -25.0)),
             )
             files.append(plots.save(fig, out / f"{sc.name}_{name}_render.png"))
-        for m, r in runs.items():
-            if r.result is not None:
-                fig, _ = r.result.plot()
-                fig.suptitle(f"reach, {sc.name}: {self.label(m)} score per step")
-                name = "scores" if m == "mace" else f"scores-{m}"
-                files.append(plots.save(fig, out / f"{sc.name}_{name}.png"))
+        files += self.score_figures(runs, out, f"reach, {sc.name}", prefix=f"{sc.name}_")
         return files
 
     def load_observation(self, path: str | Path, **options: Any) -> Observation:
