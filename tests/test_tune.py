@@ -288,7 +288,8 @@ class CountingModel:
         return torch.stack([ids, ids], dim=1)
 
     def log_prob(self, x: Tensor) -> Tensor:
-        self.seen.append(x[:, 0].long().tolist())
+        if torch.is_grad_enabled():  # the training steps (the per-draw diagnostics: no grad)
+            self.seen.append(x[:, 0].long().tolist())
         return -((x - self.theta) ** 2).sum(-1) * 1e-6
 
     def tunable_parameters(self) -> list[Tensor]:
@@ -370,7 +371,7 @@ def test_elites_are_the_best_of_the_minibatch() -> None:
         ("resample_every", {"resample_every": 0}, "an integer ≥ 1"),
         ("lr", {"lr": 0.0}, "a finite number > 0"),
         ("lr", {"lr": -1e-3}, "a finite number > 0"),
-        ("method", {"method": "sgd"}, "one of 'mace', 'is', 'best'"),
+        ("method", {"method": "sgd"}, "one of 'mace', 'is', 'best', 'subset'"),
         ("nan_policy", {"nan_policy": "ignore"}, "one of 'raise', 'zero'"),
         ("seed", {"seed": 1.5}, r"an integer seed in \[-2\*\*63, 2\*\*64\)"),
         ("callback", {"callback": 3}, "a callable or None"),
@@ -624,8 +625,11 @@ def test_plot_returns_figure_and_axes() -> None:
     plt.switch_backend("Agg")
     result = mace.tune(Gaussian(2), GaussianScore(), **FAST)
     fig, axes = result.plot()
-    assert len(axes) == 2 and len(axes[0].lines) == 3 and len(axes[1].lines) == 1
+    assert len(axes) == len(mace.TuneResult.PANELS) == 7
+    assert len(axes[0].lines) == 3 and len(axes[1].lines) == 1
     np.testing.assert_array_equal(axes[0].lines[0].get_ydata(), result.history.mean)
+    draws = result.history.resampled
+    np.testing.assert_array_equal(axes[3].lines[0].get_ydata(), result.history.ess[draws])
     plt.close(fig)
     fig2, ax = plt.subplots()
     fig_out, ax_out = result.plot(axes=ax)

@@ -31,6 +31,8 @@ class Schedule:
         quantile: elite fraction q in (0, 1].
         lr: Adam learning rate.
         batch: minibatch size B (None: N // 2, the paper's B = N/2).
+        level: the level γ of the event S(x) ≥ γ that ``method="subset"`` conditions on
+            (the other methods only report the fraction of each draw above it); None: none.
     """
 
     steps: int
@@ -39,6 +41,7 @@ class Schedule:
     quantile: float
     lr: float
     batch: int | None = None
+    level: float | None = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -54,6 +57,8 @@ class Schedule:
             v.int_at_least("batch", self.batch, 1)
             if self.batch > self.samples:
                 raise v.fail("batch", f"an integer ≤ samples ({self.samples})", self.batch)
+        if self.level is not None:
+            v.real_in("level", self.level, 0.0, 1.0)
 
     @property
     def minibatch(self) -> int:
@@ -71,8 +76,9 @@ class Schedule:
         return self.samples * -(-self.steps // self.resample_every)
 
     def kwargs(self) -> dict[str, Any]:
-        """The :func:`mace.tune` keyword arguments of this schedule."""
-        return {
+        """The :func:`mace.tune` keyword arguments of this schedule (``level`` only when
+        set)."""
+        out: dict[str, Any] = {
             "steps": self.steps,
             "samples": self.samples,
             "resample_every": self.resample_every,
@@ -80,6 +86,9 @@ class Schedule:
             "quantile": self.quantile,
             "lr": self.lr,
         }
+        if self.level is not None:
+            out["level"] = self.level
+        return out
 
     def replace(self, **changes: Any) -> Schedule:
         """A copy with some fields changed (``None`` values are ignored, so CLI options
@@ -90,7 +99,8 @@ class Schedule:
         """One line, the paper's notation: ``T=4000, N=256, K=128, B=128, Adam 0.001, q=1/32``."""
         q = 1 / self.quantile
         qs = f"1/{round(q)}" if abs(q - round(q)) < 1e-9 else f"{self.quantile:g}"
-        return (
+        text = (
             f"T={self.steps}, N={self.samples}, K={self.resample_every}, B={self.minibatch}, "
             f"Adam {self.lr:g}, q={qs}"
         )
+        return text if self.level is None else f"{text}, level {self.level:.3g}"

@@ -26,6 +26,7 @@ from torch import Tensor
 
 from mace import _validate
 from mace._core import __version__ as _mace_version
+from mace._diagnostics import Diagnostics
 from mace.errors import InputError, SimulationError
 from mace.schedule import Schedule
 
@@ -37,12 +38,12 @@ __all__ = ["FORMAT_VERSION", "History", "Model", "Task", "TuneResult", "tune", "
 #: Version of the layout written by :meth:`TuneResult.save`.
 FORMAT_VERSION = 1
 
-Method = Literal["mace", "is", "best"]
+Method = Literal["mace", "is", "best", "subset"]
 NanPolicy = Literal["raise", "zero"]
 #: ``callback(step, record)``; returning ``False`` (exactly) stops the run after that step.
 Callback = Callable[[int, dict[str, Any]], "bool | None"]
 
-_METHODS: tuple[str, ...] = ("mace", "is", "best")
+_METHODS: tuple[str, ...] = ("mace", "is", "best", "subset")
 _NAN_POLICIES: tuple[str, ...] = ("raise", "zero")
 _STATE_FILE = "state.pt"
 _HISTORY_FILE = "history.npz"
@@ -136,6 +137,26 @@ class History:
         n_bad: NaN / inf / out-of-range scores set to 0 by ``nan_policy="zero"`` (int64),
             counted at the step that drew them (a resampling step).
         resampled: whether new samples were drawn at this step (bool).
+
+    Diagnostics, recorded on every draw (NaN on the steps between draws, and where a figure
+    does not apply):
+
+    Attributes:
+        level: the working level of the draw: MACE / IS / best-of-N: its elite threshold,
+            the (1 − quantile) quantile of the draw's scores; subset simulation: γ_t.
+        above: the fraction of the draw scoring ≥ the user's ``level`` (NaN without one).
+        ess: the effective sample size, as a fraction of the draw, of the importance weights
+            p(x; θ0) / p(x; θ) that carry the draw back to the prior (1: the model is still
+            the prior; small: it has moved far from it). Subset simulation's draws follow
+            the prior restricted to the current level, so its weights are constant (1).
+        kl: KL(current ‖ prior), nats: analytic where the model offers ``kl_to`` (the
+            latent Gaussian), otherwise a Monte Carlo mean of log p(x; θ) − log p(x; θ0) over
+            the draw; subset simulation: −log P(S ≥ γ_t), the estimated probability of the
+            current level under the prior.
+        acceptance: the pCN acceptance rate of the draw (subset simulation only).
+        beta: the pCN step β of the draw (subset simulation only).
+        diversity: ``task.diversity(samples)`` of the draw's first samples, when the task
+            has that optional method (e.g. the mean pairwise Chamfer distance of clouds).
     """
 
     step: np.ndarray
@@ -146,6 +167,13 @@ class History:
     elapsed: np.ndarray
     n_bad: np.ndarray
     resampled: np.ndarray
+    level: np.ndarray | None = None
+    above: np.ndarray | None = None
+    ess: np.ndarray | None = None
+    kl: np.ndarray | None = None
+    acceptance: np.ndarray | None = None
+    beta: np.ndarray | None = None
+    diversity: np.ndarray | None = None
 
     COLUMNS: ClassVar[tuple[str, ...]] = (
         "step",
@@ -156,6 +184,23 @@ class History:
         "elapsed",
         "n_bad",
         "resampled",
+        "level",
+        "above",
+        "ess",
+        "kl",
+        "acceptance",
+        "beta",
+        "diversity",
+    )
+    #: Columns that runs saved before they existed lack (read back as NaN).
+    DIAGNOSTICS: ClassVar[tuple[str, ...]] = (
+        "level",
+        "above",
+        "ess",
+        "kl",
+        "acceptance",
+        "beta",
+        "diversity",
     )
     _DTYPES: ClassVar[dict[str, Any]] = {
         "step": np.int64,
@@ -164,6 +209,9 @@ class History:
     }
 
     def __post_init__(self) -> None:
+        for name in self.DIAGNOSTICS:
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.full(np.shape(self.step), np.nan))
         for name in self.COLUMNS:
             arr = np.asarray(getattr(self, name), dtype=self._DTYPES.get(name, np.float64))
             object.__setattr__(self, name, arr)
@@ -178,6 +226,12 @@ class History:
     def to_dict(self) -> dict[str, np.ndarray]:
         """The columns as a ``{name: array}`` dict (e.g. for ``pandas.DataFrame``)."""
         return {name: getattr(self, name) for name in self.COLUMNS}
+
+    def last(self, name: str) -> float:
+        """The last recorded (non-NaN) value of column ``name`` (NaN if none)."""
+        col = getattr(self, _validate.choice("name", name, self.COLUMNS))
+        ok = np.flatnonzero(~np.isnan(col.astype(np.float64)))
+        return float(col[ok[-1]]) if ok.size else math.nan
 
     def __repr__(self) -> str:
         if len(self) == 0:
@@ -217,8 +271,22 @@ class TuneResult:
         config: dict[str, Any],
         timings: dict[str, float],
         best_buffer: _BestBuffer,
+        subset: dict[str, Any] | None = None,
     ) -> None:
         self.model = model
+        sub = subset or {}
+        #: ``method="subset"``: the final population ``(samples, scores)`` — samples from
+        #: the prior conditioned on S ≥ the final level (None for the other methods).
+        self.population: tuple[Any, Tensor] | None = sub.get("population")
+        #: ``method="subset"``: the levels γ_t it climbed, in order.
+        self.levels: list[float] = list(sub.get("levels", []))
+        #: ``method="subset"``: whether the final level is the user's level.
+        self.reached: bool | None = sub.get("reached")
+        #: ``method="subset"``: how the run ended, e.g. "level not reached: final level …".
+        self.message: str = str(sub.get("message", ""))
+        #: ``method="subset"``: simulations spent; the estimate of P(S ≥ final level).
+        self.simulations: int | None = sub.get("simulations")
+        self.probability: float | None = sub.get("probability")
         self.history = history
         self.interrupted = interrupted
         self.stopped_early = stopped_early
@@ -230,9 +298,17 @@ class TuneResult:
     def __repr__(self) -> str:
         flags = " interrupted" if self.interrupted else ""
         flags += " stopped_early" if self.stopped_early else ""
+        extra = ""
+        if len(self.history):
+            extra += f", mean score {self.history.mean[-1]:.3g}"
+            kl = self.history.last("kl")
+            if not math.isnan(kl):
+                extra += f", KL to prior {kl:.3g}"
+        if self.method == "subset":
+            extra += ", level reached" if self.reached else ", level NOT reached"
         return (
             f"TuneResult(method={self.method!r}, steps={len(self.history)}, "
-            f"time={self.timings.get('total', float('nan')):.2f}s{flags})"
+            f"time={self.timings.get('total', float('nan')):.2f}s{extra}{flags})"
         )
 
     def best(self, n: int = 1) -> tuple[Any, Tensor]:
@@ -248,43 +324,115 @@ class TuneResult:
         """
         return self._best.top(_validate.positive_int("n", n))
 
+    def summary(self) -> str:
+        """The run in a few lines: method, steps, the last scores and the last value of every
+        diagnostic (and, for subset simulation, its levels and how it ended)."""
+        h = self.history
+        lines = [repr(self)]
+        if len(h):
+            lines.append(
+                f"  last draw: mean score {h.mean[-1]:.4g}, max {h.max[-1]:.4g}, "
+                f"threshold {h.threshold[-1]:.4g}"
+            )
+        diag = ", ".join(
+            f"{name} {h.last(name):.4g}"
+            for name in History.DIAGNOSTICS
+            if not math.isnan(h.last(name))
+        )
+        if diag:
+            lines.append(f"  diagnostics (last draw): {diag}")
+        if self.method == "subset":
+            levels = ", ".join(f"{g:.3g}" for g in self.levels)
+            lines.append(f"  levels: {levels}; P(S ≥ final level) ≈ {self.probability:.3g}")
+            n = 0 if self.population is None else len(self.population[1])
+            lines.append(f"  population: {n} samples, {self.simulations} simulations")
+            lines.append(f"  {self.message}")
+        return "\n".join(lines)
+
+    #: The panels of :meth:`plot`, in order.
+    PANELS: ClassVar[tuple[str, ...]] = (
+        "scores",
+        "loss",
+        "level",
+        "ess",
+        "kl",
+        "diversity",
+        "pcn",
+    )
+
     def plot(self, axes: Any = None) -> tuple[Figure, Any]:
-        """Score curves (mean, max, elite threshold) and the loss, against the step.
+        """The run's curves against the step, one panel each (:data:`PANELS`): scores (mean,
+        max, elite threshold), loss, the working level and the fraction above the user's
+        level, the ESS fraction, the KL to the prior, the task's diversity, and the pCN
+        acceptance rate and β (subset simulation). Diagnostics are drawn at the draws.
 
         Args:
-            axes: None (a new figure with two panels: scores, loss), a single matplotlib
-                ``Axes`` (scores only) or a sequence of one or two ``Axes``.
+            axes: None (a new figure with every panel), a single matplotlib ``Axes``
+                (scores only) or a sequence of up to 7 ``Axes`` (the first panels).
 
         Returns:
             ``(fig, axes)``: the figure and the axes that were drawn on.
         """
         import matplotlib.pyplot as plt
 
+        n_panels = len(self.PANELS)
         if axes is None:
-            fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.6), constrained_layout=True)
+            fig, grid = plt.subplots(2, 4, figsize=(15.0, 6.4), constrained_layout=True)
+            axes = list(grid.ravel()[:n_panels])
+            grid.ravel()[-1].set_axis_off()
         ax_list = list(np.asarray(axes, dtype=object).ravel())
-        if not ax_list or len(ax_list) > 2:
-            raise _validate.fail("axes", "one Axes or a sequence of 1 or 2 Axes", len(ax_list))
+        if not ax_list or len(ax_list) > n_panels:
+            raise _validate.fail(
+                "axes", f"one Axes or a sequence of 1 to {n_panels} Axes", len(ax_list)
+            )
         fig = ax_list[0].figure
         h = self.history
-        ax = ax_list[0]
-        ax.plot(h.step, h.mean, label="mean")
-        ax.plot(h.step, h.max, label="max")
-        ax.plot(h.step, h.threshold, label="elite threshold")
-        ax.set_xlabel("step")
-        ax.set_ylabel("score")
-        ax.set_ylim(-0.02, 1.02)
-        ax.set_title(f"method={self.method!r}")
-        ax.legend(loc="lower right")
-        if len(ax_list) == 2:
-            ax = ax_list[1]
-            if self.method == "best":
-                ax.text(0.5, 0.5, "no loss (method='best')", ha="center", va="center")
-                ax.set_axis_off()
-            else:
+        d = h.resampled & ~np.isnan(h.level) if len(h) else np.zeros(0, bool)
+        for name, ax in zip(self.PANELS, ax_list, strict=False):
+            if name == "scores":
+                ax.plot(h.step, h.mean, label="mean")
+                ax.plot(h.step, h.max, label="max")
+                ax.plot(h.step, h.threshold, label="elite threshold")
+                ax.set_ylabel("score")
+                ax.set_ylim(-0.02, 1.02)
+                ax.set_title(f"method={self.method!r}")
+                ax.legend(loc="lower right")
+            elif name == "loss":
+                if np.all(np.isnan(h.loss)):
+                    ax.text(0.5, 0.5, f"no loss (method={self.method!r})", ha="center")
+                    ax.set_axis_off()
+                    continue
                 ax.plot(h.step, h.loss, color="C3")
-                ax.set_xlabel("step")
                 ax.set_ylabel("loss")
+                ax.set_title("loss")
+            elif name == "level":
+                ax.plot(h.step[d], h.level[d], ".-", label="working level")
+                if not np.all(np.isnan(h.above[d])):
+                    ax.plot(h.step[d], h.above[d], ".-", label="fraction ≥ level")
+                ax.set_ylim(-0.02, 1.02)
+                ax.set_title("levels")
+                ax.legend(loc="lower right")
+            elif name == "ess":
+                ax.plot(h.step[d], h.ess[d], ".-", color="C4")
+                ax.set_yscale("log")
+                ax.set_title("ESS fraction (weights back to the prior)")
+            elif name == "kl":
+                ax.plot(h.step[d], h.kl[d], ".-", color="C5")
+                ax.set_title("KL(current ‖ prior), nats")
+            elif name == "diversity":
+                ax.plot(h.step[d], h.diversity[d], ".-", color="C6")
+                ax.set_title("diversity (task)")
+            elif name == "pcn":
+                if np.all(np.isnan(h.acceptance[d])):
+                    ax.text(0.5, 0.5, "no pCN moves (method='subset' only)", ha="center")
+                    ax.set_axis_off()
+                    continue
+                ax.plot(h.step[d], h.acceptance[d], ".-", label="acceptance")
+                ax.plot(h.step[d], h.beta[d], ".-", label="β")
+                ax.set_ylim(0, 1.02)
+                ax.set_title("pCN moves")
+                ax.legend(loc="upper right")
+            ax.set_xlabel("step")
         return fig, axes
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -360,7 +508,7 @@ class TuneResult:
         state = torch.load(root / _STATE_FILE, map_location="cpu", weights_only=True)
         _restore_model(model, meta["model_state"], state["model"])
         with np.load(root / _HISTORY_FILE, allow_pickle=False) as npz:
-            history = History(**{name: npz[name] for name in History.COLUMNS})
+            history = History(**{name: npz[name] for name in History.COLUMNS if name in npz})
         buffer = _BestBuffer(int(meta.get("best_keep", 1)))
         if meta.get("best_samples_saved") and len(state["best_scores"]):
             buffer.update(state["best_samples"], state["best_scores"], torch.device("cpu"))
@@ -393,11 +541,15 @@ def tune(
     quantile: float | None = None,
     lr: float | None = None,
     method: Method = "mace",
+    level: float | None = None,
     seed: int = 0,
     progress: bool = True,
     callback: Callback | None = None,
     nan_policy: NanPolicy = "raise",
     update_threads: int | None = 1,
+    p0: float = 0.1,
+    moves: int = 5,
+    simulations: int | None = None,
 ) -> TuneResult:
     """Fine-tune ``model`` so that its samples score high on ``task``.
 
@@ -424,6 +576,22 @@ def tune(
     ``batch``, ``resample_every``, ``lr`` are validated but unused; the threshold column
     uses ⌊quantile·samples⌋.
 
+    ``method="subset"``: inference rather than optimisation — subset simulation
+    (:mod:`mace.subset`). The model must map standard-normal noise to samples (the optional
+    noise protocol: ``noise_dim`` and ``sample_from_noise(eps)``). A population of
+    ``samples`` prior draws climbs intermediate levels γ_t = min(``level``, the (1 − p0)
+    quantile of its scores); at each level the survivors seed ``samples`` chains that make
+    ``moves`` preconditioned Crank–Nicolson moves ε' = √(1−β²)·ε + β·ξ in the noise, accepted
+    when S(ε') ≥ γ_t (β adapted towards an acceptance of 0.3). The moves leave the prior
+    restricted to {S ≥ γ_t} invariant, so the final population follows the prior conditioned
+    on S ≥ ``level`` — not the score's mode. It stops at ``level``, when the levels stall
+    (reported, never silently: ``result.reached`` is False and ``result.message`` says
+    "level not reached: final level …"), or when ``simulations`` run out (default: as many
+    as the MACE schedule, ``samples · ⌈steps / resample_every⌉``). The population is
+    ``result.population``; the tuned model is then fitted to it by its own log-likelihood
+    with the Adam steps MACE makes on elites: ``steps`` steps on minibatches of
+    ⌊quantile · batch⌋ population members.
+
     Args:
         model: a :class:`Model`; never modified (a deep copy is tuned).
         task: a :class:`Task`.
@@ -437,7 +605,9 @@ def tune(
         batch: minibatch size (B), 1 <= B <= N; default ``max(1, N // 2)``.
         quantile: elite fraction q in (0, 1].
         lr: Adam learning rate, > 0.
-        method: ``"mace"``, ``"is"`` or ``"best"``.
+        method: ``"mace"``, ``"is"``, ``"best"`` or ``"subset"``.
+        level: the level γ of the event S(x) ≥ γ: required by ``"subset"``; for the other
+            methods it only adds the ``history.above`` diagnostic. Default: the schedule's.
         seed: seeds torch's generators (CPU, and the model's CUDA device) inside a forked
             RNG context — the caller's global RNG state is left as it was — and a dedicated
             generator for the minibatch permutations. Same seed, same CPU run.
@@ -452,6 +622,11 @@ def tune(
             2-core CPU splitting such tiny ops over threads costs more than it gives (the
             completion schedule ran 5.6× slower with 2 threads on a busy machine). ``None``
             leaves torch's setting alone.
+        p0: ``"subset"``: the fraction of each level's population that survives to seed the
+            next, in (0, 1) (default 0.1).
+        moves: ``"subset"``: pCN moves per level (each one batch of ``samples``
+            simulations; twice as many at the final level), ≥ 1.
+        simulations: ``"subset"``: the simulation budget (default: the MACE schedule's).
 
     Returns:
         a :class:`TuneResult`. Ctrl-C returns the partial result with ``interrupted=True``.
@@ -472,6 +647,8 @@ def tune(
         )
         if batch is None and given["samples"] is None:
             batch = schedule.batch
+        if level is None:
+            level = schedule.level
     for name, value in (
         ("steps", steps),
         ("samples", samples),
@@ -498,6 +675,19 @@ def tune(
     if update_threads is not None:
         update_threads = _validate.positive_int("update_threads", update_threads)
     nan_policy = _validate.choice("nan_policy", nan_policy, _NAN_POLICIES)
+    if level is not None:
+        level = _validate.real_in("level", level, 0.0, 1.0)
+    if method == "subset":
+        if level is None:
+            raise _validate.fail("level", "a level in [0, 1] for method='subset'", level)
+        p0 = _validate.real_in("p0", p0, 0.0, 1.0, lo_open=True, hi_open=True)
+        moves = _validate.positive_int("moves", moves)
+        budget = samples * -(-steps // resample_every)
+        simulations = _validate.positive_int(
+            "simulations", budget if simulations is None else simulations
+        )
+        if simulations < samples:
+            raise _validate.fail("simulations", f"at least samples ({samples})", simulations)
 
     try:
         tuned = copy.deepcopy(model)
@@ -505,7 +695,11 @@ def tune(
         raise InputError(f"model: must support copy.deepcopy ({type(e).__name__}: {e})") from e
     params = _tunable(tuned, require_grad=method != "best")
     device = params[0].device if params else torch.device("cpu")
-    reference = copy.deepcopy(model) if method == "is" else None
+    # a frozen copy of the model as given: IS weights its samples with it, and every method
+    # measures its ESS and KL to the prior against it
+    frozen = copy.deepcopy(model) if method != "best" else None
+    reference = frozen if method == "is" else None
+    diagnostics = Diagnostics(tuned, frozen, task, level)
 
     config: dict[str, Any] = {
         "steps": steps,
@@ -515,11 +709,35 @@ def tune(
         "quantile": quantile,
         "lr": lr,
         "method": method,
+        "level": level,
         "seed": seed,
         "nan_policy": nan_policy,
         "model_class": _qualname(model),
         "task_class": _qualname(task),
     }
+    if method == "subset":
+        from mace.subset import Subset
+
+        config.update(p0=p0, moves=moves, simulations=simulations)
+        run = Subset(
+            tuned, task, params, device, diagnostics,
+            samples=samples, level=level, p0=p0, moves=moves, simulations=simulations,
+            steps=steps, fit_batch=max(1, math.floor(quantile * batch + 1e-9)), lr=lr,
+            seed=seed, progress=bool(progress),
+            callback=callback, nan_policy=nan_policy, update_threads=update_threads,
+        )  # fmt: skip
+        run.run()
+        return TuneResult(
+            model=tuned,
+            history=run.history(),
+            interrupted=run.interrupted,
+            stopped_early=run.stopped_early,
+            method=method,
+            config=config,
+            timings=run.timings(),
+            best_buffer=run.best,
+            subset=run.outcome(),
+        )
     loop = _Loop(
         tuned,
         task,
@@ -538,6 +756,7 @@ def tune(
         callback=callback,
         nan_policy=nan_policy,
         update_threads=update_threads,
+        diagnostics=diagnostics,
     )
     loop.run()
     return TuneResult(
@@ -575,8 +794,10 @@ class _Loop:
         callback: Callback | None,
         nan_policy: str,
         update_threads: int | None,
+        diagnostics: Diagnostics,
     ) -> None:
         self.model = model
+        self.diag = diagnostics
         self.update_threads = update_threads
         self.task = task
         self.reference = reference
@@ -601,6 +822,8 @@ class _Loop:
         self.elapsed = np.zeros(steps)
         self.n_bad = np.zeros(steps, dtype=np.int64)
         self.resampled = np.zeros(steps, dtype=bool)
+        self.diag_table = np.full((steps, len(History.DIAGNOSTICS)), np.nan)
+        self.n_level = max(1, math.floor(quantile * samples + 1e-9))
         self.t_sample = self.t_score = self.t_log_prob = self.t_optimizer = 0.0
         self.t_total = 0.0
 
@@ -651,6 +874,9 @@ class _Loop:
                         self.n_bad[t] = n_bad
                         self.resampled[t] = True
                         self.best.update(x, scores, index_device)
+                        working = float(torch.topk(scores, self.n_level).values[-1])
+                        d = self.diag.draw(x, scores, working)
+                        self.diag_table[t] = [d[k] for k in History.DIAGNOSTICS]
                         if self.method != "best":
                             n_rows = min(self.period, self.steps - t)
                             stream = _index_stream(perm_gen, self.samples, self.batch, n_rows)
@@ -721,6 +947,7 @@ class _Loop:
                                 "elapsed": float(self.elapsed[t]),
                                 "n_bad": int(self.n_bad[t]),
                                 "resampled": bool(self.resampled[t]),
+                                **dict(zip(History.DIAGNOSTICS, self.diag_table[t].tolist())),
                             }
                             if self.callback(t, record) is False:
                                 self.stopped_early = True
@@ -748,6 +975,7 @@ class _Loop:
             elapsed=self.elapsed[:n].copy(),
             n_bad=self.n_bad[:n].copy(),
             resampled=self.resampled[:n].copy(),
+            **{k: self.diag_table[:n, i].copy() for i, k in enumerate(History.DIAGNOSTICS)},
         )
 
     def timings(self) -> dict[str, float]:
@@ -756,6 +984,7 @@ class _Loop:
             "score": self.t_score,
             "log_prob": self.t_log_prob,
             "optimizer": self.t_optimizer,
+            "diagnostics": self.diag.seconds,
         }
         overhead = max(0.0, self.t_total - sum(parts.values()))
         return {"total": self.t_total, **parts, "overhead": overhead}

@@ -2,13 +2,14 @@
 
 from mace.models.autoregressive import AutoregressiveIK, ik_training_data
 from mace.models.cvae import ContactCVAE
-from mace.models.gaussian import Gaussian
+from mace.models.gaussian import Gaussian, GaussianMixture
 from mace.models.vae import LatentPriorVAE, LatentSamples, PointCloudVAE
 
 __all__ = [
     "AutoregressiveIK",
     "ContactCVAE",
     "Gaussian",
+    "GaussianMixture",
     "LatentPriorVAE",
     "LatentSamples",
     "PointCloudVAE",

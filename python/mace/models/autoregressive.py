@@ -412,6 +412,34 @@ class AutoregressiveIK(nn.Module):
         # per joint for the offset
         pick = torch.rand((n, self.dof), device=dev, generator=generator)
         eps = torch.randn((n, self.dof), device=dev, generator=generator)
+        return self._sample_with(n, target, cond, pick, eps)
+
+    @property
+    def noise_dim(self) -> int:
+        """Standard-normal coordinates per sample (the optional noise protocol of
+        :class:`mace.Model`): per joint one that picks the mixture component through Φ and
+        one for the offset within it, ``2 · dof``."""
+        return 2 * self.dof
+
+    def sample_from_noise(self, eps: Tensor, target: Tensor | None = None) -> Tensor:
+        """The configurations ``(n, dof)`` that standard-normal noise ``eps`` ``(n, 2·dof)``
+        maps to: joint ``i``'s component is the first whose cumulative weight exceeds
+        ``Φ(eps[:, i])``, its value ``μ + σ · eps[:, dof + i]`` (normalised units, clipped),
+        joint by joint. ``sample(n)`` is this map applied to fresh noise."""
+        if not isinstance(eps, Tensor) or eps.ndim != 2 or eps.shape[1] != self.noise_dim:
+            raise _validate.fail_shape(
+                "eps", f"a tensor of shape (n, {self.noise_dim})", getattr(eps, "shape", ())
+            )
+        n = eps.shape[0]
+        with torch.no_grad():
+            cond = self._condition(target, n)
+            e = eps.detach().to(cond.device, cond.dtype)
+            pick = torch.special.ndtr(e[:, : self.dof]).contiguous()
+            return self._sample_with(n, target, cond, pick, e[:, self.dof :].contiguous())
+
+    def _sample_with(
+        self, n: int, target: Tensor | None, cond: Tensor, pick: Tensor, eps: Tensor
+    ) -> Tensor:
         # with one target for all samples the first joint's net sees the same input in every
         # row: evaluate it once
         shared = n > 1 and (target is None or torch.as_tensor(target).ndim == 1)

@@ -551,6 +551,48 @@ class LatentPriorVAE(nn.Module):
             self._posterior(draw)
         return draw
 
+    @property
+    def noise_dim(self) -> int:
+        """Standard-normal coordinates per sample (the optional noise protocol of
+        :class:`mace.Model`): the latent dimension D."""
+        return self.latent_dim
+
+    @torch.no_grad()
+    def sample_from_noise(self, eps: Tensor) -> LatentSamples:
+        """The draw that standard-normal noise ``eps`` ``(n, D)`` maps to: z = μ + σ·eps,
+        x = decoder(z). ``sample(n)`` is this map applied to fresh noise."""
+        if not isinstance(eps, Tensor) or eps.ndim != 2 or eps.shape[1] != self.latent_dim:
+            raise _validate.fail_shape(
+                "eps", f"a tensor of shape (n, {self.latent_dim})", getattr(eps, "shape", ())
+            )
+        z = self.mu + self.sigma * eps.to(self.mu.device, self.mu.dtype)
+        points = self.decode(z)
+        return LatentSamples(points, z, PosteriorCache(points, self.latent_dim))
+
+    @torch.no_grad()
+    def initialize_from_(self, samples: LatentSamples | Tensor) -> LatentPriorVAE:
+        """Set μ and σ to the moments of the latents of ``samples`` (a draw, or z ``(n, D)``)
+        — the maximum-likelihood fit of the latent proxy — before ``method="subset"``'s Adam
+        steps (optional protocol method). σ is floored at 1e-3 of the prior's."""
+        z = samples.z if isinstance(samples, LatentSamples) else torch.as_tensor(samples)
+        z = z.detach().to(self.mu.device, self.mu.dtype)
+        if z.ndim != 2 or z.shape[1] != self.latent_dim or len(z) == 0:
+            raise _validate.fail_shape(
+                "samples", f"latents of shape (n ≥ 1, {self.latent_dim})", z.shape
+            )
+        floor = torch.full_like(self.mu, 1e-3 * self.initial_sigma)
+        std = z.std(dim=0, unbiased=False) if len(z) > 1 else self.sigma
+        self.mu.copy_(z.mean(dim=0))
+        self.log_sigma.copy_(torch.maximum(std, floor).log())
+        return self
+
+    def kl_to(self, other: LatentPriorVAE) -> float:
+        """KL(this latent prior ‖ ``other``'s), analytic (both diagonal Gaussians): the
+        optional protocol method :func:`mace.tune` uses for its KL-to-the-prior diagnostic."""
+        var, var_o = self.sigma.square(), other.sigma.square()
+        kl = other.log_sigma - self.log_sigma + (var + (self.mu - other.mu).square()) / (2 * var_o)
+        return float((kl - 0.5).sum())
+
     def encode(self, x: Tensor | LatentSamples) -> tuple[Tensor, Tensor]:
         """Posterior (μ_q, log σ_q²) of q(z|x), no gradient; cached for a draw."""
         return self._posterior(x)

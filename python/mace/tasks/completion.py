@@ -162,6 +162,13 @@ class CompletionTask:
 
     __call__ = score
 
+    def diversity(self, x: Any) -> float:
+        """The mean pairwise Chamfer distance (k = 1) between the sampled clouds ``x``: the
+        optional per-task diversity figure of :class:`mace.Task`."""
+        from mace.metrics import diversity
+
+        return diversity(getattr(x, "points", x))
+
     def __repr__(self) -> str:
         side = "one-sided" if self.one_sided else "symmetric"
         cut = "" if self.plane is not None else ", no plane"

@@ -279,6 +279,13 @@ class GraspTask:
 
     __call__ = score
 
+    def diversity(self, x: Any) -> float:
+        """The mean pairwise Chamfer distance (k = 1) between the sampled clouds ``x``: the
+        optional per-task diversity figure of :class:`mace.Task`."""
+        from mace.metrics import diversity
+
+        return diversity(getattr(x, "points", x))
+
     def __repr__(self) -> str:
         return (
             f"GraspTask({self.ground_truth_kind}, fingers={self.fingers}, radius={self.radius}, "

@@ -83,5 +83,15 @@ class ReachTask:
         s = np.where(np.asarray(r.collides), 0.0, np.exp(-dist))
         return torch.from_numpy(s).to(device=device, dtype=dtype)
 
+    def diversity(self, x: Any) -> float:
+        """The mean pairwise joint-space distance (rad) between the configurations ``x``
+        ``(n, dof)``: the optional per-task diversity figure of :class:`mace.Task`."""
+        q = torch.as_tensor(np.asarray(x.detach().cpu() if isinstance(x, torch.Tensor) else x))
+        q = q.double().reshape(len(q), -1)
+        if len(q) < 2:
+            return 0.0
+        d = torch.cdist(q, q)
+        return float(d.sum() / (len(q) * (len(q) - 1)))
+
     def __repr__(self) -> str:
         return f"ReachTask(target={self.target.tolist()}, {len(self.obstacles)} boxes)"
