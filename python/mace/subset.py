@@ -6,8 +6,10 @@ model must map standard-normal noise to samples — the optional noise protocol 
 push-forward of N(0, I_d) is the model's distribution. Then, in the noise:
 
 1. ε ~ N(0, I) for a population of N; score it.
-2. Level γ_t = min(γ, the (1 − p0) quantile of the population's scores). The ≥ p0·N
-   survivors (S ≥ γ_t) are resampled, spread evenly, to N chain starts.
+2. Level γ_t = min(γ, the (1 − p0) quantile of the population's scores; above a plateau of
+   tied scores when the plateau alone holds more than 2·p0 of it, e.g. the zeros of
+   colliding arms). The survivors (S ≥ γ_t) are resampled, spread evenly, to N chain
+   starts.
 3. Each chain makes ``moves`` preconditioned Crank–Nicolson moves
    ε' = √(1 − β²)·ε + β·ξ, ξ ~ N(0, I), accepted iff S(ε') ≥ γ_t. The proposal is reversible
    with respect to N(0, I), so each move leaves N(0, I) restricted to {S ≥ γ_t} invariant:
@@ -171,8 +173,16 @@ class Subset:
         return True
 
     def _quantile_level(self, scores: Tensor) -> float:
+        """γ_t = min(level, the (1 − p0) quantile). When a plateau of tied scores makes that
+        quantile keep far more than p0 of the population (e.g. the score 0 of every colliding
+        arm configuration), the level moves to the lowest score above the plateau."""
         k = max(1, math.floor(self.p0 * len(scores) + 1e-9))
-        return min(self.level, float(torch.topk(scores, k).values[-1]))
+        gamma = float(torch.topk(scores, k).values[-1])
+        if float((scores >= gamma).double().mean()) > 2 * self.p0:
+            higher = scores[scores > gamma]
+            if len(higher):
+                gamma = float(higher.min())
+        return min(self.level, gamma)
 
     def climb(self, bar: Any) -> None:
         """Steps 1–4 of the module doc."""

@@ -31,12 +31,13 @@ from pathlib import Path
 from typing import Any
 
 from mace import _validate as v
-from mace.domains._base import Domain, Evaluation, Observation, Run
+from mace.domains._base import Domain, Evaluation, Observation, Reference, Run
 
 __all__ = [
     "Domain",
     "Evaluation",
     "Observation",
+    "Reference",
     "Run",
     "demo",
     "evaluate",

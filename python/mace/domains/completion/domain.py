@@ -55,6 +55,7 @@ class CompletionDomain(Domain):
     title: ClassVar[str] = "point-cloud completion: a whole box from a partial cloud"
     schedule: ClassVar[Schedule] = SCHEDULE
     methods: ClassVar[tuple[str, ...]] = ("prior", "mace")
+    sample_distance: ClassVar[str] = "chamfer"
 
     k: int = 5
     tau: float = 0.1

@@ -63,6 +63,7 @@ class GraspDomain(Domain):
     schedule: ClassVar[Schedule] = SCHEDULE
     methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "cvae")
     baselines: ClassVar[tuple[str, ...]] = ("cvae",)
+    sample_distance: ClassVar[str] = "chamfer"
     eval_observations: ClassVar[int] = 20
 
     layouts: tuple[str, ...] = ("default",)

@@ -93,6 +93,7 @@ class ReachDomain(Domain):
     schedule: ClassVar[Schedule] = _NARROW
     methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "numerical", "mace+refine")
     baselines: ClassVar[tuple[str, ...]] = ("numerical", "mace+refine")
+    sample_distance: ClassVar[str] = "euclidean"  # joint space
     _conditional_prior: ClassVar[bool] = True
 
     scenes: tuple[str, ...] = SCENES
