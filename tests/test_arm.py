@@ -358,7 +358,7 @@ def test_rust_panic_becomes_runtime_error() -> None:
 
 
 def test_scenes_match_the_paper() -> None:
-    w = scenes.wall()
+    w = scenes.wall(target="reference")
     assert [b.size for b in w.obstacles] == [(0.2, 0.8, 0.01), (0.11, 0.8, 0.6)]
     assert [b.center for b in w.obstacles] == [(-0.1, 0.0, 0.5), (-0.25, 0.0, 0.8)]
     np.testing.assert_allclose(w.target, [-0.17, 0, 0.56])

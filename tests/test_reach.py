@@ -173,3 +173,52 @@ def test_train_ik_checkpoints_resumes_and_exports(tmp_path) -> None:
     with pytest.raises(mace.InputError, match="cannot resume"):
         other = IKTrainConfig(**{**cfg.__dict__, "lr": 0.1})
         train_ik(other, tmp_path, resume=True, progress=False)
+
+
+# ------------------------------------------------------------------ the wall's feasible target
+
+
+def test_wall_reference_target_is_the_seeds() -> None:
+    ref = scenes.wall(target="reference")
+    assert ref.name == "wall"
+    np.testing.assert_array_equal(ref.target, [-0.17, 0.0, 0.56])
+    assert not ref.target.flags.writeable
+
+
+def test_wall_default_target_is_the_feasible_one_nearby() -> None:
+    default, ref = scenes.wall(), scenes.wall(target="reference")
+    assert default.name == "wall" and scenes.get("wall").name == "wall"
+    np.testing.assert_array_equal(scenes.get("wall").target, default.target)
+    np.testing.assert_array_equal(scenes.wall(target="feasible").target, default.target)
+    assert default.obstacles == ref.obstacles
+    moved = float(np.linalg.norm(default.target - ref.target))
+    assert 0.0 < moved <= 0.1, moved  # scripts/wall_target_search.py: 80 mm
+    explicit = scenes.wall(target=(0.1, 0.2, 0.3))
+    np.testing.assert_array_equal(explicit.target, [0.1, 0.2, 0.3])
+    assert explicit.name == "wall" and not explicit.target.flags.writeable
+
+
+@pytest.mark.parametrize("bad", ["nearest", "", (0.0, 0.0), [0.0, np.nan, 0.5], None, 3.0])
+def test_wall_bad_target(bad) -> None:
+    with pytest.raises(mace.InputError, match=r"^target: expected "):
+        scenes.wall(target=bad)
+
+
+def test_wall_feasible_target_has_collision_free_solutions_per_pybullet() -> None:
+    pytest.importorskip("pybullet")
+    from mace._bullet import BulletWorld
+    from mace.baselines import damped_least_squares
+
+    sc = scenes.wall()
+    robot = sc.robot
+    # scripts/wall_target_search.py's first batch of starts: 17 of 1024 solutions free
+    q, dist = damped_least_squares(robot, sc.target, robot.random_configurations(1200, seed=1))
+    qs = q[dist <= 1e-3]
+    assert len(qs) >= 1000
+    free = 0
+    with BulletWorld(robot, sc.obstacles, floor=True) as world:
+        for qi in qs:
+            world.set(qi)
+            hit = world.hits_boxes() or world.hits_floor()
+            free += not (hit or world.hits_itself(robot.self_collision_pairs))
+    assert free >= 1
