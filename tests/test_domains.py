@@ -51,14 +51,17 @@ def test_layers_library_never_imports_a_domain_and_domains_not_each_other():
 def test_names_get_and_the_paper_schedules():
     assert domains.names()[:3] == ("completion", "grasp", "reach")
     c, g, r = (domains.get(n) for n in ("completion", "grasp", "reach"))
-    assert c.schedule == mace.Schedule(4000, 256, 128, 1 / 32, 1e-3, batch=128)
-    assert g.schedule.kwargs() == dict(
+    assert c.schedule == mace.Schedule(4000, 256, 128, 1 / 32, 1e-3, batch=128, level=0.57)
+    kw = g.schedule.kwargs()
+    assert kw.pop("level") == g.schedule.level is not None
+    assert kw == dict(
         steps=2500, samples=256, resample_every=32, batch=128, quantile=1 / 16, lr=2e-4
     )
+    assert r.schedule.level == pytest.approx(np.exp(-0.01))  # free and within 1 cm
     box = r.observations(3)[2]
     assert box.scene.name == "box" and r.schedule_for(box).samples == 4096
     assert r.schedule_for(box).elites == 16 and r.schedule.elites == 2
-    assert c.schedule.describe() == "T=4000, N=256, K=128, B=128, Adam 0.001, q=1/32"
+    assert c.schedule.describe() == "T=4000, N=256, K=128, B=128, Adam 0.001, q=1/32, level 0.57"
     assert c.schedule.simulations == 256 * 32
     with pytest.raises(mace.InputError, match=r"^domain: expected one of"):
         domains.get("juggling")
@@ -145,7 +148,8 @@ def test_grasp_eval_on_one_object_through_the_cli(tmp_path, capsys):
     )  # fmt: skip
     assert rc == 0 and "default fingers: 1 observation(s)" in capsys.readouterr().out
     summary = json.loads(path.read_text())["summary"]["default fingers"]
-    assert set(summary) == {"prior", "MACE", "CVAE"}
+    assert set(summary) == {"prior", "MACE", "subset", "CVAE"}
+    assert {"population", "simulations", "level reached"} <= set(summary["subset"])
     assert set(summary["CVAE"]) >= {"mean score", "CD to truth (mean)", "time s"}
 
 
@@ -165,7 +169,8 @@ def test_reach_evaluate_runs_the_protocol_on_a_tiny_budget(capsys):
                     refine_starts=2)  # fmt: skip
     ev = d.evaluate(steps=8, progress=False, keep_runs=True)
     table = ev.summary["window"]
-    assert set(table) == {"prior", "MACE", "numerical", "MACE+refine"}
+    assert set(table) == {"prior", "MACE", "subset", "numerical", "MACE+refine"}
+    assert table["subset"]["population"][0] > 0 and table["subset"]["pop. clusters"][0] >= 1
     for col in table.values():
         assert 0.0 <= col["answers (frac)"][0] <= 1.0
         assert col["time s"][0] > 0
@@ -186,13 +191,11 @@ def test_reach_demo_cli_writes_figures(tmp_path):
     )  # fmt: skip
     assert rc == 0
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == [
-        "box_posterior.png",
-        "box_posterior_render.png",
-        "box_prior.png",
-        "box_prior_render.png",
-        "box_scores.png",
-    ]
+    want = ["box_posterior.png", "box_posterior_render.png", "box_prior.png",
+            "box_prior_render.png", "box_scores.png", "box_posterior-subset.png",
+            "box_posterior-subset_render.png", "box_scores-subset.png"]  # fmt: skip
+    assert set(want) <= set(names), names
+    assert set(names) - set(want) <= {"box_population-subset.png"}
 
 
 def test_cli_parses_every_command():

@@ -16,10 +16,11 @@ push-forward of N(0, I_d) is the model's distribution. Then, in the noise:
    the chains stay samples of the prior conditioned on the level, wherever they started
    among its survivors. β is adapted after every move towards an acceptance rate of 0.3
    (``log β += (rate − 0.3)``, within [0.01, 1]).
-4. Repeat from 2 until γ_t = γ — at that final level the chains make twice the moves, to
+4. Repeat from 2 until γ_t = γ (at that final level the chains make twice the moves, to
    decorrelate the copies that started from one survivor; the population then follows the
-   prior conditioned on S ≥ γ —, the levels stall (the level rose by less than :data:`STALL_TOL` twice in a row:
-   "level not reached: final level …"), or the simulation budget runs out.
+   prior conditioned on S ≥ γ), until the levels stall (the level rose by less than
+   :data:`STALL_TOL` twice in a row: "level not reached: final level …"), or until the
+   simulation budget runs out.
 
 P(S ≥ γ_t) is estimated as the product of the fractions of each population above the next
 level. The moves are budgeted in simulations: one move is one batch of N.

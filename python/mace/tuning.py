@@ -287,6 +287,9 @@ class TuneResult:
         #: ``method="subset"``: simulations spent; the estimate of P(S ≥ final level).
         self.simulations: int | None = sub.get("simulations")
         self.probability: float | None = sub.get("probability")
+        #: with ``restarts > 1``: every run's seed, final working level, time and whether it
+        #: was kept.
+        self.restarts: list[dict[str, Any]] = []
         self.history = history
         self.interrupted = interrupted
         self.stopped_early = stopped_early
@@ -550,6 +553,7 @@ def tune(
     p0: float = 0.1,
     moves: int = 5,
     simulations: int | None = None,
+    restarts: int = 1,
 ) -> TuneResult:
     """Fine-tune ``model`` so that its samples score high on ``task``.
 
@@ -627,6 +631,11 @@ def tune(
         moves: ``"subset"``: pCN moves per level (each one batch of ``samples``
             simulations; twice as many at the final level), ≥ 1.
         simulations: ``"subset"``: the simulation budget (default: the MACE schedule's).
+        restarts: run the tuning this many times, independently (the first with ``seed``,
+            the others with seeds derived from it), and keep the run whose last draw has the
+            highest working level — the score its best ⌊quantile·samples⌋ samples reach,
+            what MACE maximises (ties: the earliest). ``result.restarts`` lists every run's
+            seed, level and time. The runs share nothing, so an executor can spread them.
 
     Returns:
         a :class:`TuneResult`. Ctrl-C returns the partial result with ``interrupted=True``.
@@ -677,6 +686,28 @@ def tune(
     nan_policy = _validate.choice("nan_policy", nan_policy, _NAN_POLICIES)
     if level is not None:
         level = _validate.real_in("level", level, 0.0, 1.0)
+    restarts = _validate.positive_int("restarts", restarts)
+    if restarts > 1:
+        kwargs = dict(
+            steps=steps, samples=samples, resample_every=resample_every, batch=batch,
+            quantile=quantile, lr=lr, method=method, level=level, progress=progress,
+            callback=callback, nan_policy=nan_policy, update_threads=update_threads, p0=p0,
+            moves=moves, simulations=simulations,
+        )  # fmt: skip
+        seeds = [seed] + [_derived_seed(seed, 1000 + r) for r in range(1, restarts)]
+        runs = [tune(model, task, seed=sd, **kwargs) for sd in seeds]  # type: ignore[arg-type]
+        levels = [r.history.last("level") for r in runs]
+        pick = max(
+            range(restarts), key=lambda i: (-math.inf if math.isnan(levels[i]) else levels[i], -i)
+        )
+        chosen = runs[pick]
+        chosen.config["restarts"] = restarts
+        chosen.restarts = [
+            {"seed": sd, "level": lv, "time_s": r.timings["total"], "kept": i == pick}
+            for i, (sd, lv, r) in enumerate(zip(seeds, levels, runs, strict=True))
+        ]
+        chosen.timings = dict(chosen.timings, restarts_total=sum(r.timings["total"] for r in runs))
+        return chosen
     if method == "subset":
         if level is None:
             raise _validate.fail("level", "a level in [0, 1] for method='subset'", level)
@@ -947,7 +978,13 @@ class _Loop:
                                 "elapsed": float(self.elapsed[t]),
                                 "n_bad": int(self.n_bad[t]),
                                 "resampled": bool(self.resampled[t]),
-                                **dict(zip(History.DIAGNOSTICS, self.diag_table[t].tolist())),
+                                **dict(
+                                    zip(
+                                        History.DIAGNOSTICS,
+                                        self.diag_table[t].tolist(),
+                                        strict=True,
+                                    )
+                                ),
                             }
                             if self.callback(t, record) is False:
                                 self.stopped_early = True

@@ -34,9 +34,9 @@ from mace.schedule import Schedule
 __all__ = ["Domain", "Evaluation", "Observation", "Reference", "Run", "TUNE_METHODS"]
 
 #: Methods that :func:`mace.tune` runs (every other method is a domain baseline).
-TUNE_METHODS = ("mace", "is", "best")
+TUNE_METHODS = ("mace", "is", "best", "subset")
 #: How methods are labelled in tables and figures.
-LABELS = {"prior": "prior", "mace": "MACE", "is": "IS", "best": "best-of-N"}
+LABELS = {"prior": "prior", "mace": "MACE", "is": "IS", "best": "best-of-N", "subset": "subset"}
 
 
 @dataclass(frozen=True)
@@ -201,6 +201,11 @@ class Domain:
         """The schedule for one observation (the reach domain's depends on the scene)."""
         return self.schedule
 
+    def tune_kwargs(self, method: str) -> dict[str, Any]:
+        """Further :func:`mace.tune` keyword arguments of the domain for ``method`` (e.g. the
+        reach domain's MACE restarts)."""
+        return {}
+
     def all_methods(self) -> tuple[str, ...]:
         """Every method name :meth:`run` accepts."""
         return ("prior", *TUNE_METHODS, *self.baselines)
@@ -260,8 +265,9 @@ class Domain:
             elif m in TUNE_METHODS:
                 t0 = time.perf_counter()
                 result = mace.tune(
-                    base, task, schedule=sched, method=m, seed=seed, progress=progress
-                )
+                    base, task, schedule=sched, method=m, seed=seed, progress=progress,
+                    **self.tune_kwargs(m),
+                )  # fmt: skip
                 runs[m] = Run(m, result.model, time.perf_counter() - t0, result)
             else:
                 runs[m] = self.baseline(m, observation, task, seed, runs)
@@ -280,10 +286,32 @@ class Domain:
         return run.samples
 
     def run_metrics(self, run: Run, observation: Observation, seed: int) -> dict[str, float]:
-        """:meth:`sample_metrics` of a run's draw plus its time (inference + drawing)."""
+        """:meth:`sample_metrics` of a run's draw plus its time (inference + drawing); for
+        subset simulation also its population's figures (:meth:`population_metrics`), the
+        simulations it spent and whether it reached the level (1 or 0)."""
         row = dict(self.sample_metrics(self.samples(run, observation, seed), observation))
         row["time s"] = run.time_s + run.draw_s
+        result = run.result
+        if result is not None and getattr(result, "population", None) is not None:
+            row.update(self.population_metrics(result.population[0], observation))
+            row["simulations"] = float(result.simulations)
+            row["level reached"] = float(bool(result.reached))
         return row
+
+    def populations(self, runs: Mapping[str, Run]) -> list[tuple[str, Any, float]]:
+        """``(method, population samples, final level)`` of the subset-simulation runs."""
+        out = []
+        for m, r in runs.items():
+            pop = getattr(r.result, "population", None) if r.result is not None else None
+            if pop is not None and len(pop[1]):
+                out.append((m, pop[0], r.result.levels[-1] if r.result.levels else math.nan))
+        return out
+
+    def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
+        """Figures of a subset-simulation population (the samples of the prior conditioned
+        on the level): its size and mean score (domains add e.g. its diversity)."""
+        scores = self.task(observation).score(population)
+        return {"population": float(len(scores)), "pop. mean score": float(scores.mean())}
 
     def score_figures(
         self, runs: Mapping[str, Run], out: Path, what: str, prefix: str = ""
@@ -316,12 +344,22 @@ class Domain:
         verbose: bool = True,
         keep_runs: bool = False,
         json_path: str | Path | None = None,
+        reference_draws: int | None = None,
+        reference_n: int = 48,
     ) -> Evaluation:
         """Every method on ``n`` held-out observations (default :attr:`eval_observations`) ×
         ``seeds``; mean ± std of each metric over them, one table per observation group.
 
         An observation made with seed ``i`` (:attr:`Observation.seed`; its index when it has
-        none) is tuned and drawn with seed ``s + i`` for each ``s`` in ``seeds``."""
+        none) is tuned and drawn with seed ``s + i`` for each ``s`` in ``seeds``.
+
+        With ``reference_draws``, each observation also gets a rejection reference of the
+        prior conditioned on the schedule's level (:meth:`reference`, that many prior
+        draws), and every method its energy distance to it ("ED to reference", on
+        ``reference_n`` samples each side), next to the noise floor (two halves of the
+        reference at the same count) and, for subset simulation, its population's ("ED pop.
+        to reference"). Observations whose event is too rare for ``2·reference_n``
+        accepted samples get NaN there."""
         from tqdm.auto import tqdm
 
         n = v.positive_int("n", self.eval_observations if n is None else n)
@@ -333,14 +371,23 @@ class Domain:
         prior = None if self._conditional_prior else self.prior()
         per: dict[str, dict[str, dict[str, list[float]]]] = {}
         kept: dict[str, dict[int, dict[str, Run]]] = {}
+        refs: dict[str, Any] = {}
+        if reference_draws is not None:
+            reference_draws = v.positive_int("reference_draws", reference_draws)
+            reference_n = v.int_at_least("reference_n", reference_n, 2)
         bar = tqdm(total=len(obs) * len(seeds), desc=f"eval {self.name}", disable=not progress)
         for i, o in enumerate(obs):
             offset = o.seed if o.seed is not None else i
             for s in seeds:
                 runs = self.run(o, methods, seed=s + offset, steps=steps, prior=prior)
                 group = per.setdefault(o.group, {})
+                ref = refs.get(o.name)
+                if reference_draws is not None and o.name not in refs:
+                    ref = refs[o.name] = self._reference_or_none(o, reference_draws, reference_n)
                 for m, r in runs.items():
                     row = self.run_metrics(r, o, s + offset)
+                    if reference_draws is not None:
+                        row.update(self._reference_rows(r, o, ref, reference_n, s + offset))
                     col = group.setdefault(self.label(m), {})
                     for k, x in row.items():
                         col.setdefault(k, []).append(float(x))
@@ -362,6 +409,29 @@ class Domain:
             if verbose:
                 print(f"\nwrote {path}")
         return ev
+
+    def _reference_or_none(self, o: Observation, draws: int, n: int) -> Any:
+        level = self.schedule_for(o).level
+        if level is None:
+            raise v.fail("reference_draws", "a domain whose schedule has a level", draws)
+        ref = self.reference(o, level, draws, strict=False)
+        return ref if len(ref) >= 2 * n else None
+
+    def _reference_rows(
+        self, run: Run, o: Observation, ref: Any, n: int, seed: int
+    ) -> dict[str, float]:
+        if ref is None:
+            return {"ED to reference": math.nan, "noise floor": math.nan}
+        row = {
+            "ED to reference": self.energy_distance(self.samples(run, o, seed), ref, n, seed),
+            "noise floor": self.noise_floor(ref, n, seed),
+        }
+        result = run.result
+        if result is not None and getattr(result, "population", None) is not None:
+            pop = result.population[0]
+            if len(pop) >= 2:
+                row["ED pop. to reference"] = self.energy_distance(pop, ref, n, seed)
+        return row
 
     #: Whether :meth:`prior` depends on the observation (then it is loaded per observation).
     _conditional_prior: ClassVar[bool] = False
@@ -429,6 +499,9 @@ class Domain:
         table = {self.label(m): self.run_metrics(r, o, seed) for m, r in runs.items()}
         sched = self.schedule_for(o).replace(steps=steps)
         report.print_table(table, self.describe(o, sched))
+        for m, r in runs.items():
+            if r.result is not None and r.result.method == "subset":
+                print(f"\n{self.label(m)}: {r.result.message}")
         timing: dict[str, float] = {}
         tuned = [r for r in runs.values() if r.result is not None]
         if tuned:

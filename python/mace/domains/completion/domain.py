@@ -24,13 +24,19 @@ from mace import _validate as v
 from mace import data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
 from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
+from mace.metrics import diversity
 from mace.schedule import Schedule
 
-__all__ = ["DOMAIN", "SCHEDULE", "CompletionDomain", "CutBox"]
+__all__ = ["DOMAIN", "LEVEL", "SCHEDULE", "CompletionDomain", "CutBox"]
 
-#: The seed's completion schedule (appendix C).
+#: The level of the event S ≥ level that ``method="subset"`` conditions on, by the rule of
+#: ``scripts/domain_levels.py``: the largest level whose prior probability is ≥ 1e-3 on 95%
+#: of held-out observations (20 observations × 20,000 prior draws: the 5th percentile of
+#: the per-observation (1 − 1e-3) quantiles is 0.5735; their median 0.719).
+LEVEL = 0.57
+#: The seed's completion schedule (appendix C), with :data:`LEVEL`.
 SCHEDULE = Schedule(
-    steps=4000, samples=256, resample_every=128, batch=128, quantile=1 / 32, lr=1e-3
+    steps=4000, samples=256, resample_every=128, batch=128, quantile=1 / 32, lr=1e-3, level=LEVEL
 )
 
 
@@ -54,7 +60,7 @@ class CompletionDomain(Domain):
     name: ClassVar[str] = "completion"
     title: ClassVar[str] = "point-cloud completion: a whole box from a partial cloud"
     schedule: ClassVar[Schedule] = SCHEDULE
-    methods: ClassVar[tuple[str, ...]] = ("prior", "mace")
+    methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "subset")
     sample_distance: ClassVar[str] = "chamfer"
 
     k: int = 5
@@ -116,6 +122,11 @@ class CompletionDomain(Domain):
         points = getattr(samples, "points", samples)
         return cloud_metrics(self.task(observation).score(samples), points, observation.truth)
 
+    def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
+        row = super().population_metrics(population, observation)
+        row["pop. diversity"] = diversity(getattr(population, "points", population)[:16])
+        return row
+
     def describe(self, observation: Observation, schedule: Schedule) -> str:
         o = _cut(observation)
         return (
@@ -149,6 +160,14 @@ class CompletionDomain(Domain):
             )
             name = "prior" if m == "prior" else ("posterior" if m == "mace" else f"posterior-{m}")
             files.append(plots.save(fig, out / f"{name}.png"))
+        for m, pop, level in self.populations(runs):
+            fig, _ = plots.plot_clouds(
+                pop,
+                observation=o.partial,
+                suptitle=f"{self.label(m)} population: 8 of {len(pop)} samples of the prior "
+                f"given score ≥ {level:.3g}",
+            )
+            files.append(plots.save(fig, out / f"population-{m}.png"))
         files += self.score_figures(runs, out, f"completion, {o.name}")
         return files
 

@@ -27,13 +27,21 @@ from mace import _validate as v
 from mace import baselines, data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
 from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
+from mace.metrics import diversity
 from mace.models.cvae import contact_condition
 from mace.schedule import Schedule
 
-__all__ = ["DOMAIN", "LAYOUTS", "SCHEDULE", "Grasp", "GraspDomain"]
+__all__ = ["DOMAIN", "LAYOUTS", "LEVEL", "SCHEDULE", "Grasp", "GraspDomain"]
 
 #: The seed's grasping schedule (appendix A).
-SCHEDULE = Schedule(steps=2500, samples=256, resample_every=32, batch=128, quantile=1 / 16, lr=2e-4)
+#: The level of the event S ≥ level that ``method="subset"`` conditions on, by the rule of
+#: ``scripts/domain_levels.py``: the largest level whose prior probability is ≥ 1e-3 on 95%
+#: of held-out observations (20 airplanes × both layouts × 20,000 prior draws: the 5th
+#: percentile of the per-observation (1 − 1e-3) quantiles is 0.531; their median 0.801).
+LEVEL = 0.53
+SCHEDULE = Schedule(
+    steps=2500, samples=256, resample_every=32, batch=128, quantile=1 / 16, lr=2e-4, level=LEVEL
+)
 #: The finger layouts of the experiments.
 LAYOUTS = ("default", "ood")
 
@@ -61,7 +69,7 @@ class GraspDomain(Domain):
     name: ClassVar[str] = "grasp"
     title: ClassVar[str] = "shape from grasping: an airplane from five finger contacts"
     schedule: ClassVar[Schedule] = SCHEDULE
-    methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "cvae")
+    methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "subset", "cvae")
     baselines: ClassVar[tuple[str, ...]] = ("cvae",)
     sample_distance: ClassVar[str] = "chamfer"
     eval_observations: ClassVar[int] = 20
@@ -154,6 +162,11 @@ class GraspDomain(Domain):
             points = model.sample(c, self.draws, generator=gen)
         return Run("cvae", points, time.perf_counter() - t0)
 
+    def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
+        row = super().population_metrics(population, observation)
+        row["pop. diversity"] = diversity(getattr(population, "points", population)[:16])
+        return row
+
     def describe(self, observation: Observation, schedule: Schedule) -> str:
         task = self.task(observation)
         hits = int(task.observation[1].sum())
@@ -187,6 +200,14 @@ class GraspDomain(Domain):
                 suptitle=f"{what}, {o.group}: 8 samples, mean score {score:.3f}",
             )
             files.append(plots.save(fig, out / f"{names.get(m, f'posterior-{m}')}.png"))
+        for m, pop, level in self.populations(runs):
+            fig, _ = plots.plot_clouds(
+                getattr(pop, "points", pop),
+                fingers=fingers,
+                suptitle=f"{self.label(m)} population, {o.group}: 8 of {len(pop)} samples of "
+                f"the prior given score ≥ {level:.3g}",
+            )
+            files.append(plots.save(fig, out / f"population-{m}.png"))
         files += self.score_figures(runs, out, f"grasp, {o.name}")
         return files
 

@@ -49,15 +49,33 @@ from mace.domains._base import Domain, Observation, Run
 from mace.schedule import Schedule
 from mace.tasks import ReachTask, Scene, scenes
 
-__all__ = ["CAMERAS", "DOMAIN", "SCENES", "SCHEDULES", "Reach", "ReachDomain"]
+__all__ = [
+    "CAMERAS",
+    "CLUSTER_RADIUS",
+    "DOMAIN",
+    "LEVEL",
+    "SCENES",
+    "SCHEDULES",
+    "Reach",
+    "ReachDomain",
+    "clusters",
+]
 
-_NARROW = Schedule(steps=1500, samples=64, resample_every=4, quantile=1 / 16, lr=2e-5)
-#: The seed's tuning schedules per scene.
+#: The level of the event "collision-free and within 1 cm of the target" under the score
+#: 1[free] · exp(−‖ee − target‖): exp(−0.01).
+LEVEL = math.exp(-0.01)
+_NARROW = Schedule(steps=1500, samples=64, resample_every=4, quantile=1 / 16, lr=2e-5, level=LEVEL)
+#: The seed's tuning schedules per scene (with :data:`LEVEL`).
 SCHEDULES: dict[str, Schedule] = {
     "wall": _NARROW,
     "window": _NARROW,
-    "box": Schedule(steps=500, samples=4096, resample_every=4, quantile=1 / 128, lr=1e-4),
+    "box": Schedule(
+        steps=500, samples=4096, resample_every=4, quantile=1 / 128, lr=1e-4, level=LEVEL
+    ),
 }
+#: Joint-space radius (rad, Euclidean over the 7 joints) of the clusters counted in a
+#: subset-simulation population (greedy leader clustering, in score order).
+CLUSTER_RADIUS = 0.5
 #: The paper's scenes, by the name the CLI, :mod:`mace.tasks.scenes` and ``Scene.name`` use.
 SCENES = ("wall", "window", "box")
 #: Camera ``(distance, yaw, pitch)`` of the rendered figures per scene: the wall from the
@@ -84,6 +102,8 @@ class ReachDomain(Domain):
         scenes: the scenes of the observations.
         batches, batch_size: the evaluation draws (the paper: 20 × 4096).
         restarts: random starts per run of the numerical solver.
+        mace_restarts: independent MACE tunings per observation, the best kept
+            (``mace.tune(restarts=...)``: the highest final working level).
         refine_starts: best collision-free samples per batch that start the refinement.
         tol: success distance (m).
     """
@@ -91,7 +111,7 @@ class ReachDomain(Domain):
     name: ClassVar[str] = "reach"
     title: ClassVar[str] = "inverse kinematics around obstacles: collision-free Panda poses"
     schedule: ClassVar[Schedule] = _NARROW
-    methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "numerical", "mace+refine")
+    methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "subset", "numerical", "mace+refine")
     baselines: ClassVar[tuple[str, ...]] = ("numerical", "mace+refine")
     sample_distance: ClassVar[str] = "euclidean"  # joint space
     _conditional_prior: ClassVar[bool] = True
@@ -100,6 +120,7 @@ class ReachDomain(Domain):
     batches: int = 20
     batch_size: int = 4096
     restarts: int = 100
+    mace_restarts: int = 1
     refine_starts: int = 4
     tol: float = 1e-3
 
@@ -161,7 +182,7 @@ class ReachDomain(Domain):
     def __post_init__(self) -> None:
         for s in self.scenes:
             v.choice("scene", s, SCENES)
-        for name in ("batches", "batch_size", "restarts", "refine_starts"):
+        for name in ("batches", "batch_size", "restarts", "refine_starts", "mace_restarts"):
             v.positive_int(name, getattr(self, name))
         v.positive_real("tol", self.tol)
 
@@ -237,6 +258,7 @@ class ReachDomain(Domain):
         score = np.where(a["free"], np.exp(-np.where(np.isfinite(a["dist"]), a["dist"], 0)), 0.0)
         answers_only = a["q"].shape[1] == 1  # a solver's answers, not a model's draw
         return {
+            f"solved (≤ {self.tol * 1000:g} mm)": float(bool(np.any(best <= self.tol))),
             "ee dist mean (m)": float(finite.mean()) if finite.size else math.nan,
             "ee dist std (m)": float(finite.std()) if finite.size else math.nan,
             "answers (frac)": finite.size / len(best),
@@ -244,6 +266,20 @@ class ReachDomain(Domain):
             "free frac (samples)": math.nan if answers_only else float(a["free"].sum() / nvalid),
             "mean score": math.nan if answers_only else float(score[valid].sum() / nvalid),
         }
+
+    def tune_kwargs(self, method: str) -> dict[str, Any]:
+        return {"restarts": self.mace_restarts} if method == "mace" else {}
+
+    def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
+        """The population's size and mean score, the fraction within ``tol`` (1 mm) and the
+        number of distinct joint-space clusters it covers (:func:`clusters`)."""
+        row = super().population_metrics(population, observation)
+        q = np.asarray(torch.as_tensor(population).detach().cpu().double())
+        a = self._answers(q[None], self.task(observation))
+        ok = a["free"][0] & (a["dist"][0] <= self.tol)
+        row[f"pop. within {self.tol * 1000:g} mm"] = float(ok.mean())
+        row["pop. clusters"] = float(clusters(q))
+        return row
 
     def best_configurations(self, samples: Any, observation: Observation) -> np.ndarray:
         """``(batches, dof)``: each batch's best collision-free configuration (NaN rows for
@@ -319,7 +355,7 @@ class ReachDomain(Domain):
                 continue  # the figures show the models' draws
             q = self.best_configurations(r.samples, o)
             q = q[np.all(np.isfinite(q), axis=1)][:4]
-            name = "prior" if m == "prior" else ("posterior" if m == "mace" else m)
+            name = "prior" if m == "prior" else ("posterior" if m == "mace" else f"posterior-{m}")
             what = "prior" if m == "prior" else f"posterior ({self.label(m)})"
             within = self.sample_metrics(r.samples, o)[f"within {self.tol * 1000:g} mm"]
             title = (
@@ -339,6 +375,15 @@ class ReachDomain(Domain):
                 camera=CAMERAS.get(sc.name, (1.6, 35.0, -25.0)),
             )
             files.append(plots.save(fig, out / f"{sc.name}_{name}_render.png"))
+        for m, pop, _level in self.populations(runs):
+            q = np.asarray(torch.as_tensor(pop).detach().cpu().double())
+            lead = _cluster_leaders(q)[:4]
+            title = (
+                f"{sc.name}: {self.label(m)} population — {len(lead)} of its "
+                f"{clusters(q)} distinct solutions (free, within 1 cm; {len(q)} samples)"
+            )
+            fig, _ = plots.plot_arms(checker, q[lead], sc.target, title=title)
+            files.append(plots.save(fig, out / f"{sc.name}_population-{m}.png"))
         files += self.score_figures(runs, out, f"reach, {sc.name}", prefix=f"{sc.name}_")
         return files
 
@@ -362,6 +407,25 @@ class ReachDomain(Domain):
         best.sort(key=lambda r: r["ee distance (m)"])
         (out / "best.json").write_text(json.dumps(best, indent=1))
         return [str(out / "samples.npy"), str(out / "best.json")]
+
+
+def clusters(q: Any, radius: float = CLUSTER_RADIUS) -> int:
+    """Distinct solutions among configurations ``q`` ``(n, dof)``: greedy leader clustering —
+    the first configuration not yet covered leads a cluster that covers every configuration
+    within ``radius`` (rad, Euclidean over the joints) of it; repeat. Returns the number of
+    clusters (one vectorised pass per cluster)."""
+    return len(_cluster_leaders(q, radius))
+
+
+def _cluster_leaders(q: Any, radius: float = CLUSTER_RADIUS) -> list[int]:
+    x = torch.as_tensor(np.asarray(q, dtype=np.float64)).reshape(len(q), -1)
+    left = torch.ones(len(x), dtype=torch.bool)
+    leaders = []
+    while bool(left.any()):
+        i = int(torch.nonzero(left)[0])
+        leaders.append(i)
+        left &= (x - x[i]).norm(dim=1) > radius
+    return leaders
 
 
 def _reach(observation: Observation) -> Reach:
