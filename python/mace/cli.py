@@ -129,7 +129,9 @@ def _add_domain_commands(
         default=None,
         help="held-out observations (default: the domain's)",
     )
-    p.add_argument("--seeds", type=int, default=1, help="seeds per observation (default 1)")
+    p.add_argument(
+        "--seeds", type=int, default=None, help=f"seeds per observation (default {d.eval_seeds})"
+    )
     p.add_argument(
         "--methods",
         nargs="+",
@@ -138,6 +140,14 @@ def _add_domain_commands(
         help=f"default: {' '.join(d.methods)}",
     )
     p.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p.add_argument(
+        "--reference",
+        type=int,
+        default=None,
+        metavar="DRAWS",
+        help="also measure every method's energy distance to a rejection reference of DRAWS "
+        "prior draws at the schedule's level (e.g. 200000), next to its noise floor",
+    )
     d.add_arguments(p, "eval")
     p.set_defaults(func=_cmd_eval, domain=name)
 
@@ -166,7 +176,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     d, _ = domains.get(args.domain).from_arguments(args, "eval")
-    seeds = tuple(args.seed + i for i in range(max(args.seeds, 1)))
+    count = d.eval_seeds if args.seeds is None else max(args.seeds, 1)
+    seeds = tuple(args.seed + i for i in range(count))
     d.evaluate(
         args.n,
         seeds,
@@ -174,6 +185,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         steps=args.steps,
         progress=not args.no_progress,
         json_path=args.json,
+        reference_draws=args.reference,
     )
     return 0
 

@@ -135,6 +135,8 @@ class Domain:
     baselines: ClassVar[tuple[str, ...]] = ()
     #: Held-out observations of ``mace eval <domain>`` by default.
     eval_observations: ClassVar[int] = 5
+    #: Seeds per observation of ``mace eval <domain>`` by default.
+    eval_seeds: ClassVar[int] = 1
 
     # ------------------------------------------------------------------ to implement
 

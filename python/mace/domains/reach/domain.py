@@ -115,6 +115,9 @@ class ReachDomain(Domain):
     baselines: ClassVar[tuple[str, ...]] = ("numerical", "mace+refine")
     sample_distance: ClassVar[str] = "euclidean"  # joint space
     _conditional_prior: ClassVar[bool] = True
+    #: ``mace eval reach`` tunes each scene with 20 seeds: how many give a collision-free
+    #: solution within 1 mm ("solved") is the figure that says whether a method is robust.
+    eval_seeds: ClassVar[int] = 20
 
     scenes: tuple[str, ...] = SCENES
     batches: int = 20
