@@ -3,6 +3,7 @@
 from mace.models.autoregressive import AutoregressiveIK, ik_training_data
 from mace.models.cvae import ContactCVAE
 from mace.models.gaussian import Gaussian, GaussianMixture
+from mace.models.latent_mixture import LatentFlowVAE, LatentMixtureVAE
 from mace.models.vae import LatentPriorVAE, LatentSamples, PointCloudVAE
 
 __all__ = [
@@ -10,6 +11,8 @@ __all__ = [
     "ContactCVAE",
     "Gaussian",
     "GaussianMixture",
+    "LatentFlowVAE",
+    "LatentMixtureVAE",
     "LatentPriorVAE",
     "LatentSamples",
     "PointCloudVAE",
