@@ -203,6 +203,13 @@ class Domain:
         """The schedule for one observation (the reach domain's depends on the scene)."""
         return self.schedule
 
+    def subset_model(self, prior: Any) -> Any:
+        """The model ``method="subset"`` starts from and fits to its population: the prior
+        itself by default; the point-cloud domains use a latent mixture
+        (:class:`mace.models.LatentMixtureVAE`) that starts as exactly the prior but, unlike
+        the diagonal latent Gaussian, can hold a multi-modal population."""
+        return prior
+
     def tune_kwargs(self, method: str) -> dict[str, Any]:
         """Further :func:`mace.tune` keyword arguments of the domain for ``method`` (e.g. the
         reach domain's MACE restarts)."""
@@ -266,8 +273,9 @@ class Domain:
                 runs[m] = Run(m, base)
             elif m in TUNE_METHODS:
                 t0 = time.perf_counter()
+                start = self.subset_model(base) if m == "subset" else base
                 result = mace.tune(
-                    base, task, schedule=sched, method=m, seed=seed, progress=progress,
+                    start, task, schedule=sched, method=m, seed=seed, progress=progress,
                     **self.tune_kwargs(m),
                 )  # fmt: skip
                 runs[m] = Run(m, result.model, time.perf_counter() - t0, result)

@@ -25,6 +25,7 @@ from mace import data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
 from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
 from mace.metrics import diversity
+from mace.models import LatentMixtureVAE, LatentPriorVAE
 from mace.schedule import Schedule
 
 __all__ = ["DOMAIN", "LEVEL", "SCHEDULE", "CompletionDomain", "CutBox"]
@@ -55,6 +56,8 @@ class CompletionDomain(Domain):
     Attributes:
         k, tau: of the Chamfer score (seed: 5, 0.1).
         draws: samples drawn per model for the metrics.
+        components: latent mixture components of the model ``method="subset"`` fits to
+            its population (:meth:`subset_model`).
     """
 
     name: ClassVar[str] = "completion"
@@ -66,6 +69,7 @@ class CompletionDomain(Domain):
     k: int = 5
     tau: float = 0.1
     draws: int = 256
+    components: int = 8
 
     observation_help: ClassVar[str] = (
         "FILE: a partial cloud, .ply / .pcd / .xyz / .npy. Give the cut plane with --plane "
@@ -121,6 +125,11 @@ class CompletionDomain(Domain):
     def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
         points = getattr(samples, "points", samples)
         return cloud_metrics(self.task(observation).score(samples), points, observation.truth)
+
+    def subset_model(self, prior: Any) -> Any:
+        if isinstance(prior, LatentPriorVAE):
+            return LatentMixtureVAE.from_prior(prior, components=self.components)
+        return prior
 
     def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
         row = super().population_metrics(population, observation)

@@ -28,6 +28,7 @@ from mace import baselines, data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
 from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
 from mace.metrics import diversity
+from mace.models import LatentMixtureVAE, LatentPriorVAE
 from mace.models.cvae import contact_condition
 from mace.schedule import Schedule
 
@@ -64,6 +65,8 @@ class GraspDomain(Domain):
         layouts: finger layouts of the observations (``"default"``, ``"ood"``).
         draws: samples drawn per model for the metrics.
         radius: finger radius.
+        components: latent mixture components of the model ``method="subset"`` fits to
+            its population (:meth:`subset_model`).
     """
 
     name: ClassVar[str] = "grasp"
@@ -76,6 +79,7 @@ class GraspDomain(Domain):
 
     layouts: tuple[str, ...] = ("default",)
     draws: int = 64
+    components: int = 8
     radius: float = 0.04
 
     def label(self, method: str) -> str:
@@ -161,6 +165,11 @@ class GraspDomain(Domain):
         with torch.inference_mode():
             points = model.sample(c, self.draws, generator=gen)
         return Run("cvae", points, time.perf_counter() - t0)
+
+    def subset_model(self, prior: Any) -> Any:
+        if isinstance(prior, LatentPriorVAE):
+            return LatentMixtureVAE.from_prior(prior, components=self.components)
+        return prior
 
     def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
         row = super().population_metrics(population, observation)
