@@ -103,7 +103,10 @@ class ReachDomain(Domain):
         batches, batch_size: the evaluation draws (the paper: 20 × 4096).
         restarts: random starts per run of the numerical solver.
         mace_restarts: independent MACE tunings per observation, the best kept
-            (``mace.tune(restarts=...)``: the highest final working level).
+            (``mace.tune(restarts=...)``: the highest final working level). The default 3
+            is the reach domain's documented default method: on the box scene a single
+            tuning settled 11 cm away on 3 of 20 seeds (17/20 solved within 1 mm); with 3
+            restarts 20/20 (``docs/arm.md``).
         refine_starts: best collision-free samples per batch that start the refinement.
         tol: success distance (m).
     """
@@ -123,7 +126,7 @@ class ReachDomain(Domain):
     batches: int = 20
     batch_size: int = 4096
     restarts: int = 100
-    mace_restarts: int = 1
+    mace_restarts: int = 3
     refine_starts: int = 4
     tol: float = 1e-3
 
@@ -162,6 +165,12 @@ class ReachDomain(Domain):
             "--tol", type=float, default=None, help=f"solver tolerance, m (default {self.tol:g})"
         )
         parser.add_argument(
+            "--mace-restarts",
+            type=int,
+            default=None,
+            help=f"independent MACE tunings, the best kept (default {self.mace_restarts})",
+        )
+        parser.add_argument(
             "--threads",
             type=int,
             default=1,
@@ -179,6 +188,7 @@ class ReachDomain(Domain):
             restarts=args.restarts,
             refine_starts=args.refine_starts,
             tol=args.tol,
+            mace_restarts=args.mace_restarts,
         )
         return d, {}
 
