@@ -15,6 +15,7 @@ from mace import data
 from mace.metrics import chamfer_to_truth, diversity
 
 __all__ = [
+    "CloudDomainMixin",
     "Trainer",
     "cloud_metrics",
     "ik_summary",
@@ -105,3 +106,24 @@ def save_clouds(samples: Any, out: Path, ply: int = 8) -> list[str]:
     for i in range(min(ply, len(arr))):
         files.append(str(data.write_cloud(out / f"sample-{i:03d}.ply", arr[i])))
     return files
+
+
+class CloudDomainMixin:
+    """What the point-cloud domains (completion, grasp) share on top of :class:`Domain`:
+    ``method="subset"`` fits an 8-component latent mixture (``components``), and a
+    population's figures include its diversity. Mix in before ``Domain``; the domain
+    dataclass declares the ``components: int`` field."""
+
+    components: int
+
+    def subset_model(self, prior: Any) -> Any:
+        from mace.models import LatentMixtureVAE, LatentPriorVAE
+
+        if isinstance(prior, LatentPriorVAE):
+            return LatentMixtureVAE.from_prior(prior, components=self.components)
+        return prior
+
+    def population_metrics(self, population: Any, observation: Any) -> dict[str, float]:
+        row = super().population_metrics(population, observation)  # type: ignore[misc]
+        row["pop. diversity"] = diversity(getattr(population, "points", population)[:16])
+        return row

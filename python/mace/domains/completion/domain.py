@@ -23,9 +23,7 @@ import numpy as np
 from mace import _validate as v
 from mace import data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
-from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
-from mace.metrics import diversity
-from mace.models import LatentMixtureVAE, LatentPriorVAE
+from mace.domains._common import CloudDomainMixin, cloud_metrics, save_clouds, seeded_sample
 from mace.schedule import Schedule
 
 __all__ = ["DOMAIN", "LEVEL", "SCHEDULE", "CompletionDomain", "CutBox"]
@@ -50,7 +48,7 @@ class CutBox(Observation):
 
 
 @dataclass(frozen=True)
-class CompletionDomain(Domain):
+class CompletionDomain(CloudDomainMixin, Domain):
     """Point-cloud completion (see the module doc).
 
     Attributes:
@@ -125,16 +123,6 @@ class CompletionDomain(Domain):
     def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
         points = getattr(samples, "points", samples)
         return cloud_metrics(self.task(observation).score(samples), points, observation.truth)
-
-    def subset_model(self, prior: Any) -> Any:
-        if isinstance(prior, LatentPriorVAE):
-            return LatentMixtureVAE.from_prior(prior, components=self.components)
-        return prior
-
-    def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
-        row = super().population_metrics(population, observation)
-        row["pop. diversity"] = diversity(getattr(population, "points", population)[:16])
-        return row
 
     def describe(self, observation: Observation, schedule: Schedule) -> str:
         o = _cut(observation)

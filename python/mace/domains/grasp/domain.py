@@ -26,9 +26,7 @@ import torch
 from mace import _validate as v
 from mace import baselines, data, plots, priors, tasks
 from mace.domains._base import Domain, Observation, Run
-from mace.domains._common import cloud_metrics, save_clouds, seeded_sample
-from mace.metrics import diversity
-from mace.models import LatentMixtureVAE, LatentPriorVAE
+from mace.domains._common import CloudDomainMixin, cloud_metrics, save_clouds, seeded_sample
 from mace.models.cvae import contact_condition
 from mace.schedule import Schedule
 
@@ -58,7 +56,7 @@ class Grasp(Observation):
 
 
 @dataclass(frozen=True)
-class GraspDomain(Domain):
+class GraspDomain(CloudDomainMixin, Domain):
     """Shape from grasping (see the module doc).
 
     Attributes:
@@ -165,16 +163,6 @@ class GraspDomain(Domain):
         with torch.inference_mode():
             points = model.sample(c, self.draws, generator=gen)
         return Run("cvae", points, time.perf_counter() - t0)
-
-    def subset_model(self, prior: Any) -> Any:
-        if isinstance(prior, LatentPriorVAE):
-            return LatentMixtureVAE.from_prior(prior, components=self.components)
-        return prior
-
-    def population_metrics(self, population: Any, observation: Observation) -> dict[str, float]:
-        row = super().population_metrics(population, observation)
-        row["pop. diversity"] = diversity(getattr(population, "points", population)[:16])
-        return row
 
     def describe(self, observation: Observation, schedule: Schedule) -> str:
         task = self.task(observation)
