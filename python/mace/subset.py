@@ -248,7 +248,8 @@ class Subset:
                 self.beta = float(np.clip(self.beta * math.exp(rate - TARGET_ACCEPTANCE), lo, hi))
             if final:
                 self.reached = True
-                self.message = f"level {self.level:.4g} reached after {len(self.levels)} levels"
+                k = len(self.levels)
+                self.message = f"level {self.level:.4g} reached after {k} level{'s' * (k != 1)}"
                 break
             gamma = self._quantile_level(s)
         self._finish(x, s, eps)
