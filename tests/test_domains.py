@@ -191,11 +191,17 @@ def test_reach_demo_cli_writes_figures(tmp_path):
     )  # fmt: skip
     assert rc == 0
     names = sorted(p.name for p in tmp_path.iterdir())
-    want = ["box_posterior.png", "box_posterior_render.png", "box_prior.png",
-            "box_prior_render.png", "box_scores.png", "box_posterior-subset.png",
-            "box_posterior-subset_render.png", "box_scores-subset.png"]  # fmt: skip
-    assert set(want) <= set(names), names
-    assert set(names) - set(want) <= {"box_population-subset.png"}
+    assert names == [
+        "box_population-subset.png",
+        "box_posterior-subset.png",
+        "box_posterior-subset_render.png",
+        "box_posterior.png",
+        "box_posterior_render.png",
+        "box_prior.png",
+        "box_prior_render.png",
+        "box_scores-subset.png",
+        "box_scores.png",
+    ]
 
 
 def test_cli_parses_every_command():

@@ -18,7 +18,7 @@ from torch import Tensor
 __all__ = ["DIVERSITY_ROWS", "ROWS", "Diagnostics"]
 
 #: Samples of a draw used for the ESS and the Monte Carlo KL.
-ROWS = 256
+ROWS = 128
 #: Samples of a draw passed to ``task.diversity``.
 DIVERSITY_ROWS = 4
 
@@ -80,15 +80,18 @@ class Diagnostics:
             kl = float((-log_w).mean())
         return ess, kl
 
-    def draw(self, x: Any, scores: Tensor, working_level: float) -> dict[str, float]:
-        """The diagnostics of one draw of the current model."""
+    def draw(
+        self, x: Any, scores: Tensor, working_level: float, *, weights: bool = True
+    ) -> dict[str, float]:
+        """The diagnostics of one draw of the current model (``weights=False``: leave the
+        ESS and KL to the caller, NaN here)."""
         import time
 
         from mace.tuning import _torch_threads
 
         t0 = time.perf_counter()
         with _torch_threads(1):  # tiny tensors: threads only cost here
-            ess, kl = self.weights(x)
+            ess, kl = self.weights(x) if weights else (math.nan, math.nan)
             div = self.diversity(x)
         out = {
             "level": float(working_level),

@@ -148,10 +148,12 @@ class Subset:
 
     def _record(self, x: Any, scores: Tensor, level: float, acc: float) -> bool:
         """One history row for a draw; False when the callback asks to stop."""
-        d = self.diag.draw(x, scores, level) if x is not None else {}
+        # the draw follows the prior restricted to the level, not a tuned model: its weights
+        # back to the prior are constant and its KL is −log P(level), set here
+        d = self.diag.draw(x, scores, level, weights=False)
         d.update(
             level=level,
-            ess=1.0,  # the draw follows the prior restricted to the level: constant weights
+            ess=1.0,
             kl=-self.log_p,
             acceptance=acc,
             beta=self.beta if not math.isnan(acc) else math.nan,

@@ -746,59 +746,37 @@ def tune(
         "model_class": _qualname(model),
         "task_class": _qualname(task),
     }
+    runner: Any
     if method == "subset":
         from mace.subset import Subset
 
         config.update(p0=p0, moves=moves, simulations=simulations)
-        run = Subset(
+        runner = Subset(
             tuned, task, params, device, diagnostics,
             samples=samples, level=level, p0=p0, moves=moves, simulations=simulations,
             steps=steps, fit_batch=max(1, math.floor(quantile * batch + 1e-9)), lr=lr,
             seed=seed, progress=bool(progress),
             callback=callback, nan_policy=nan_policy, update_threads=update_threads,
         )  # fmt: skip
-        run.run()
-        return TuneResult(
-            model=tuned,
-            history=run.history(),
-            interrupted=run.interrupted,
-            stopped_early=run.stopped_early,
-            method=method,
-            config=config,
-            timings=run.timings(),
-            best_buffer=run.best,
-            subset=run.outcome(),
-        )
-    loop = _Loop(
-        tuned,
-        task,
-        reference,
-        params,
-        device,
-        steps=steps,
-        samples=samples,
-        period=resample_every,
-        batch=batch,
-        quantile=quantile,
-        lr=lr,
-        method=method,
-        seed=seed,
-        progress=bool(progress),
-        callback=callback,
-        nan_policy=nan_policy,
-        update_threads=update_threads,
-        diagnostics=diagnostics,
-    )
-    loop.run()
+    else:
+        runner = _Loop(
+            tuned, task, reference, params, device,
+            steps=steps, samples=samples, period=resample_every, batch=batch,
+            quantile=quantile, lr=lr, method=method, seed=seed, progress=bool(progress),
+            callback=callback, nan_policy=nan_policy, update_threads=update_threads,
+            diagnostics=diagnostics,
+        )  # fmt: skip
+    runner.run()
     return TuneResult(
         model=tuned,
-        history=loop.history(),
-        interrupted=loop.interrupted,
-        stopped_early=loop.stopped_early,
+        history=runner.history(),
+        interrupted=runner.interrupted,
+        stopped_early=runner.stopped_early,
         method=method,
         config=config,
-        timings=loop.timings(),
-        best_buffer=loop.best,
+        timings=runner.timings(),
+        best_buffer=runner.best,
+        subset=runner.outcome() if method == "subset" else None,
     )
 
 

@@ -35,7 +35,6 @@ from mace.models.vae import (
     LatentSamples,
     PointCloudVAE,
     PosteriorCache,
-    _check_clouds,
 )
 
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -154,30 +153,9 @@ class _FrozenVAEPrior(nn.Module):
         """Draw n clouds: ``sample_from_noise(sample_noise(n, generator))``."""
         return self.sample_from_noise(self.sample_noise(n, generator))
 
-    @torch.no_grad()
-    def decode(self, z: Tensor, chunk: int = 1024) -> Tensor:
-        """Decode latents (n, D) → clouds (n, N, 3), no gradient."""
-        parts = [self.vae.decode(z[i : i + chunk]) for i in range(0, z.shape[0], chunk)]
-        if not parts:
-            return torch.empty(0, self.vae.num_points, 3, device=z.device, dtype=z.dtype)
-        return torch.cat(parts)
-
-    def encode(self, x: Tensor | LatentSamples) -> tuple[Tensor, Tensor]:
-        """Posterior (μ_q, log σ_q²) of q(z|x), no gradient; cached for a draw."""
-        if isinstance(x, LatentSamples) and x.cache is not None:
-            rows = x._rows()
-            before = x.cache.encoded
-            x.cache.fill(rows, self.vae)
-            self.encoded_clouds += x.cache.encoded - before
-            return x.cache.mu[rows], x.cache.logvar[rows]
-        points = _check_clouds(x.points if isinstance(x, LatentSamples) else x)
-        with torch.no_grad():
-            parts = [self.vae.encode(points[i : i + 64]) for i in range(0, len(points), 64)]
-        self.encoded_clouds += len(points)
-        if not parts:
-            empty = points.new_zeros(0, self.latent_dim)
-            return empty, empty
-        return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
+    # the frozen VAE's decoding and (cached) encoding, exactly as LatentPriorVAE does them
+    decode = LatentPriorVAE.decode
+    encode = LatentPriorVAE._posterior
 
     def log_prob(self, x: Tensor | LatentSamples) -> Tensor:
         """log p(z) of each sample's latent, (n,), differentiable in the tunable parameters.
