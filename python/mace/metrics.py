@@ -30,16 +30,15 @@ def _points(x: Any) -> torch.Tensor:
 
 
 def diversity(clouds: Any) -> float:
-    """Mean pairwise Chamfer distance (k = 1) between the clouds ``(n, N, 3)`` (one batched
-    call over the n·(n−1) ordered pairs); 0 for fewer than two clouds."""
+    """Mean pairwise Chamfer distance (k = 1) between the clouds ``(n, N, 3)``: one batched
+    call over the n·(n−1)/2 pairs i < j (the symmetric Chamfer is the same both ways); 0 for
+    fewer than two clouds."""
     c = _points(clouds)
     n = c.shape[0]
     if n < 2:
         return 0.0
-    a = c.repeat_interleave(n, dim=0)
-    b = c.repeat(n, 1, 1)
-    d = torch.as_tensor(chamfer_k(a, b, k=1)).reshape(n, n)
-    return float(d[~torch.eye(n, dtype=torch.bool)].mean())
+    i, j = torch.triu_indices(n, n, offset=1)
+    return float(torch.as_tensor(chamfer_k(c[i], c[j], k=1)).mean())
 
 
 def chamfer_to_truth(clouds: Any, truth: Any) -> torch.Tensor:
