@@ -21,6 +21,7 @@ pub mod real;
 pub mod simd;
 #[doc(hidden)]
 pub mod testing;
+pub mod threads;
 
 #[cfg(feature = "python")]
 mod python;

@@ -24,6 +24,7 @@ __all__ = [
     "hull_vertices",
     "knn",
     "num_threads",
+    "set_num_threads",
     "simd_level",
 ]
 
@@ -46,6 +47,7 @@ def knn(
 ) -> npt.NDArray[np.int64]: ...
 def simd_level() -> str: ...
 def num_threads() -> int: ...
+def set_num_threads(n: int) -> None: ...
 def finger_contacts(
     samples: npt.NDArray[np.floating],
     directions: npt.NDArray[np.floating],

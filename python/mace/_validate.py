@@ -63,6 +63,13 @@ def int_at_least(name: str, value: Any, minimum: int) -> int:
     return int(value)
 
 
+def int_in(name: str, value: Any, lo: int, hi: int) -> int:
+    """``value`` as an ``int`` in ``[lo, hi]`` (bools are refused)."""
+    if not _is_int(value) or not lo <= value <= hi:
+        raise fail(name, f"an integer in [{lo}, {hi}]", value)
+    return int(value)
+
+
 def positive_int(name: str, value: Any) -> int:
     """``value`` as an ``int`` ≥ 1."""
     return int_at_least(name, value, 1)

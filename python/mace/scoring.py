@@ -24,6 +24,8 @@ __all__ = [
     "finger_contacts",
     "finger_contacts_mesh",
     "knn",
+    "num_threads",
+    "set_num_threads",
     "simd_level",
 ]
 
@@ -213,3 +215,31 @@ def _faces(faces: Any, n_vertices: int) -> np.ndarray:
 def simd_level() -> str:
     """The instruction set the kernels run with on this CPU: avx512, avx2 or baseline."""
     return _core.simd_level()
+
+
+#: The most threads :func:`set_num_threads` starts.
+MAX_THREADS = 1024
+
+
+def num_threads() -> int:
+    """The number of threads the Rust core's kernels run on (scoring, kinematics, collisions,
+    the IK sampler)."""
+    return _core.num_threads()
+
+
+def set_num_threads(n: int) -> int:
+    """Set the number of threads the Rust core's kernels run on; returns the previous count.
+
+    By default the kernels use one thread per CPU (or ``RAYON_NUM_THREADS``). A process that
+    shares its machine sets the count to the CPUs it was given: a Ray worker of
+    :func:`mace.tune_many` sets it (and torch's intra-op threads) to its task's CPUs.
+    ``n=0`` returns to the default. This is the Rust core's count only; torch has its own
+    (``torch.set_num_threads``).
+
+    Raises:
+        InputError: ``n`` is not an integer in [0, 1024].
+    """
+    n = _validate.int_in("n", n, 0, MAX_THREADS)
+    before = _core.num_threads()
+    _core.set_num_threads(n)
+    return before

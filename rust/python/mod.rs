@@ -61,9 +61,10 @@ pub(crate) fn internal(e: impl std::fmt::Display) -> PyErr {
     PyRuntimeError::new_err(format!("internal error: {e}"))
 }
 
-/// Runs `f` with the GIL released; a panic becomes a RuntimeError.
+/// Runs `f` with the GIL released, on the kernels' thread pool ([`crate::threads`]); a panic
+/// becomes a RuntimeError.
 pub(crate) fn detached<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -> PyResult<T> {
-    py.detach(|| catch_unwind(AssertUnwindSafe(f)))
+    py.detach(|| catch_unwind(AssertUnwindSafe(|| crate::threads::install(f))))
         .map_err(|p| {
             let msg = p
                 .downcast_ref::<String>()

@@ -171,7 +171,13 @@ fn simd_level() -> &'static str {
 /// Number of threads of the kernels' thread pool.
 #[pyfunction]
 fn num_threads() -> usize {
-    rayon::current_num_threads()
+    crate::threads::num_threads()
+}
+
+/// Sets the number of threads of the kernels' thread pool (0: one per CPU, rayon's default).
+#[pyfunction]
+fn set_num_threads(n: usize) -> PyResult<()> {
+    crate::threads::set_num_threads(n).map_err(input_error)
 }
 
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -179,5 +185,6 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(knn, m)?)?;
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;
     m.add_function(wrap_pyfunction!(num_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(set_num_threads, m)?)?;
     Ok(())
 }
