@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
+
+RAY_TESTS = Path(__file__).resolve().parent / "ray"
+
+
+def pytest_ignore_collect(collection_path: Path) -> bool | None:
+    """``tests/ray`` runs only inside the private network namespace that ``test_ray.py``
+    makes for it (``MACE_RAY_NETNS=1``), never in the default one."""
+    if os.environ.get("MACE_RAY_NETNS") != "1" and collection_path.is_relative_to(RAY_TESTS):
+        return True
+    return None
 
 
 def _ticks_during(call: Callable[[], object]) -> tuple[int, float]:

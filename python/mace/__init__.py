@@ -1,6 +1,7 @@
 """mace: fine-tune a generative prior into an approximate posterior with the cross-entropy method.
 
 See the README for a tour. The library layer: :func:`mace.tune` (with a :class:`Schedule`),
+:func:`mace.tune_many` (many observations, serial or on Ray: :mod:`mace.executors`),
 :mod:`mace.scoring`, :mod:`mace.models`, :mod:`mace.tasks`, :mod:`mace.data`,
 :mod:`mace.robots`, :mod:`mace.priors`, :mod:`mace.baselines`. On top of it,
 :mod:`mace.domains` holds the paper's three experiments (completion, grasp, reach).
@@ -8,28 +9,55 @@ See the README for a tour. The library layer: :func:`mace.tune` (with a :class:`
 
 from __future__ import annotations
 
-from mace import baselines, data, domains, models, priors, robots, scoring, tasks
+from mace import (
+    baselines,
+    campaign,
+    data,
+    domains,
+    executors,
+    models,
+    priors,
+    robots,
+    scoring,
+    tasks,
+)
 from mace._core import __version__
-from mace.errors import InputError, ObservationError, SimulationError
+from mace.campaign import Campaign, tune_many
+from mace.errors import (
+    FormatError,
+    InputError,
+    ObservationError,
+    SimulationError,
+    TuningError,
+)
 from mace.schedule import Schedule
+from mace.scoring import num_threads, set_num_threads
 from mace.tuning import Model, Task, TuneResult, tune
 
 __all__ = [
+    "FormatError",
     "InputError",
     "Model",
+    "Campaign",
     "Schedule",
     "ObservationError",
     "SimulationError",
     "Task",
     "TuneResult",
+    "TuningError",
     "__version__",
     "baselines",
+    "campaign",
     "data",
     "domains",
+    "executors",
     "models",
+    "num_threads",
     "priors",
     "robots",
     "scoring",
+    "set_num_threads",
     "tasks",
     "tune",
+    "tune_many",
 ]

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from mace import domains
+from mace.errors import InputError
 
 #: ``mace train`` names, each the trainer of a domain's shipped prior (or baseline).
 _TRAIN = {
@@ -148,6 +149,18 @@ def _add_domain_commands(
         help="also measure every method's energy distance to a rejection reference of DRAWS "
         "prior draws at the schedule's level (e.g. 200000), next to its noise floor",
     )
+    p.add_argument(
+        "--executor",
+        choices=("serial", "ray"),
+        default="serial",
+        help="where the observation x seed runs go: this process (default) or a Ray cluster "
+        "(pip install 'mace[ray]')",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: the cluster to join (default RAY_ADDRESS, else a local Ray)",
+    )
     d.add_arguments(p, "eval")
     p.set_defaults(func=_cmd_eval, domain=name)
 
@@ -178,6 +191,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     d, _ = domains.get(args.domain).from_arguments(args, "eval")
     count = d.eval_seeds if args.seeds is None else max(args.seeds, 1)
     seeds = tuple(args.seed + i for i in range(count))
+    executor = None
+    if args.executor == "ray":
+        from mace.executors import RayExecutor
+
+        executor = RayExecutor(address=args.address)
+        try:
+            executor.connect()
+        except ImportError as e:
+            raise InputError(f"--executor: {e}") from None
+    elif args.address is not None:
+        raise InputError("--address: only with --executor ray")
     d.evaluate(
         args.n,
         seeds,
@@ -186,6 +210,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         json_path=args.json,
         reference_draws=args.reference,
+        executor=executor,
     )
     return 0
 
@@ -224,8 +249,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``mace`` script. A bad argument or file is a one-line message and
     exit status 2, never a traceback."""
-    from mace.errors import InputError
-
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

@@ -14,6 +14,15 @@ class SimulationError(RuntimeError):
     """A simulator / task returned scores that cannot be used (NaN, inf, outside [0, 1])."""
 
 
+class TuningError(RuntimeError):
+    """The tuning itself diverged: its loss or the tuned parameters became NaN or infinite.
+
+    The message names the step and the part that failed: the model's ``log_prob`` (a
+    non-finite loss while the parameters were finite) or the Adam step (parameters made
+    non-finite, e.g. by a learning rate that is far too large).
+    """
+
+
 class ObservationError(InputError):
     """An observation file (a cloud, contacts, a scene) is missing, unreadable or malformed.
 
@@ -34,4 +43,17 @@ class ObservationError(InputError):
         self.field = field
 
 
-__all__ = ["InputError", "ObservationError", "SimulationError"]
+class FormatError(InputError):
+    """A saved file (a :meth:`mace.TuneResult.save` directory, a campaign checkpoint) is
+    missing, damaged, of another format version or mixed from different saves.
+
+    The message names the file and what is wrong; the file is also kept as ``path``. A
+    subclass of :class:`InputError` (a :class:`ValueError`).
+    """
+
+    def __init__(self, message: str, path: str | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+
+
+__all__ = ["FormatError", "InputError", "ObservationError", "SimulationError", "TuningError"]

@@ -25,7 +25,7 @@ MAX_CHUNK_BYTES = 128 * 2**20
 def _points(x: Any) -> torch.Tensor:
     pts = getattr(x, "points", x)
     if isinstance(pts, np.ndarray):
-        pts = torch.from_numpy(np.ascontiguousarray(pts, dtype=np.float32))
+        pts = torch.from_numpy(np.require(pts, np.float32, ["C", "W"]))
     return torch.as_tensor(pts).detach().to("cpu", torch.float32).contiguous()
 
 

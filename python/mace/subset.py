@@ -56,6 +56,7 @@ from mace.tuning import (
     _index_stream,
     _seeded,
     _torch_threads,
+    divergence,
 )
 
 __all__ = ["STALL_TOL", "TARGET_ACCEPTANCE", "Subset", "has_noise_map"]
@@ -123,6 +124,8 @@ class Subset:
         self.reached = False
         self.message = ""
         self.interrupted = self.stopped_early = False
+        #: set by :func:`mace.tune`: ``guard["sigint"]`` is True once Ctrl-C was pressed
+        self.guard = {"sigint": False}
         self.population: tuple[Any, Tensor] | None = None
         self.t = dict.fromkeys(("sample", "score", "log_prob", "optimizer"), 0.0)
         self.t_total = 0.0
@@ -200,6 +203,8 @@ class Subset:
             return
         bar.update(1)
         while True:
+            if self.guard["sigint"]:  # a Ctrl-C that a library swallowed
+                raise KeyboardInterrupt
             above = s >= gamma
             frac = float(above.double().mean())
             self.log_p += math.log(max(frac, 1.0 / n))
@@ -284,6 +289,8 @@ class Subset:
         final = self.levels[-1] if self.levels else math.nan
         with _torch_threads(self.update_threads):
             for t in range(self.steps):
+                if self.guard["sigint"]:  # a Ctrl-C that a library swallowed
+                    raise KeyboardInterrupt
                 xb = pop[stream[t].to(_index_device(pop))]
                 ta = time.perf_counter()
                 if fused is not None:
@@ -297,6 +304,9 @@ class Subset:
                     tc = time.perf_counter()
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
+                loss_f = float(loss.detach())
+                if not math.isfinite(loss_f):  # before the step: log_prob or a past step?
+                    raise divergence(len(self.rows), loss_f, self.params, self.lr)
                 opt.step()
                 self.t["log_prob"] += tb - ta
                 self.t["optimizer"] += time.perf_counter() - tc
@@ -304,7 +314,7 @@ class Subset:
                     "mean": mean,
                     "max": best,
                     "threshold": final,
-                    "loss": float(loss.detach()),
+                    "loss": loss_f,
                     "elapsed": time.perf_counter() - self._t0,
                     "n_bad": 0,
                     "resampled": False,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-import json
+import inspect
 import math
 import os
 import time
@@ -24,10 +24,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from mace import _validate
-from mace._core import __version__ as _mace_version
+from mace import _saves, _validate
 from mace._diagnostics import Diagnostics
-from mace.errors import InputError, SimulationError
+from mace._saves import FORMAT_VERSION
+from mace.errors import InputError, SimulationError, TuningError
 from mace.schedule import Schedule
 
 if TYPE_CHECKING:
@@ -35,8 +35,6 @@ if TYPE_CHECKING:
 
 __all__ = ["FORMAT_VERSION", "History", "Model", "Task", "TuneResult", "tune", "warm_up"]
 
-#: Version of the layout written by :meth:`TuneResult.save`.
-FORMAT_VERSION = 1
 
 Method = Literal["mace", "is", "best", "subset"]
 NanPolicy = Literal["raise", "zero"]
@@ -45,9 +43,6 @@ Callback = Callable[[int, dict[str, Any]], "bool | None"]
 
 _METHODS: tuple[str, ...] = ("mace", "is", "best", "subset")
 _NAN_POLICIES: tuple[str, ...] = ("raise", "zero")
-_STATE_FILE = "state.pt"
-_HISTORY_FILE = "history.npz"
-_META_FILE = "result.json"
 _BAR_INTERVAL = 0.1  # seconds between progress-bar refreshes
 
 
@@ -222,6 +217,11 @@ class History:
 
     def __len__(self) -> int:
         return int(self.step.shape[0])
+
+    @classmethod
+    def empty(cls) -> History:
+        """A history of no steps (a run interrupted before its first step)."""
+        return cls(**{name: np.zeros(0) for name in cls.COLUMNS[:8]})
 
     def to_dict(self) -> dict[str, np.ndarray]:
         """The columns as a ``{name: array}`` dict (e.g. for ``pandas.DataFrame``)."""
@@ -439,54 +439,35 @@ class TuneResult:
         return fig, axes
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the run to the directory ``path`` (created if needed; files overwritten).
+        """Write the run to the directory ``path`` (created if needed).
 
-        Layout (format_version 1)::
+        The layout (format_version 1) is documented in :mod:`mace._saves`: ``result.json``
+        (arguments, flags, timings, subset outcome, restarts, and the SHA-256 of the other
+        files), ``history.npz`` and ``state.pt`` (readable with
+        ``torch.load(weights_only=True)``). The best samples are saved when they are tensors
+        or dataclasses of tensors (:class:`~mace.models.LatentSamples`). The model's tensors
+        are its ``state_dict()`` when it has ``state_dict`` and ``load_state_dict``,
+        otherwise its ``tunable_parameters()`` by position. No code is pickled:
+        :meth:`load` needs a freshly built model of the same kind.
 
-            path/result.json   format_version, mace_version, method, config, flags, timings,
-                               model_state ("state_dict" or "tunable_parameters")
-            path/history.npz   one array per History column (np.load(allow_pickle=False))
-            path/state.pt      torch.save of {"model": {name: tensor}, "best_scores": tensor,
-                               "best_samples": tensor (only when samples are tensors)};
-                               readable with torch.load(weights_only=True)
-
-        The model's tensors are its ``state_dict()`` when it has ``state_dict`` and
-        ``load_state_dict``, otherwise its ``tunable_parameters()`` by position ("0", "1",
-        ...). No code is pickled: :meth:`load` needs a freshly built model of the same kind.
+        The directory is written under a temporary name and renamed into place: an
+        interrupted save leaves the previous one intact. An existing ``path`` is replaced
+        only when it is empty or holds a previous save.
 
         Returns:
             the directory as a :class:`~pathlib.Path`.
+
+        Raises:
+            InputError: ``path`` is a file, or a non-empty directory that holds no save.
         """
-        root = Path(path)
-        root.mkdir(parents=True, exist_ok=True)
-        kind, tensors = _model_state(self.model)
-        state: dict[str, Any] = {"model": tensors}
-        samples, scores = self._best.merged()
-        state["best_scores"] = scores.clone()
-        saved_samples = isinstance(samples, Tensor)
-        if saved_samples:
-            state["best_samples"] = samples.detach().cpu().clone()
-        torch.save(state, root / _STATE_FILE)
-        np.savez(root / _HISTORY_FILE, **self.history.to_dict())  # type: ignore[arg-type]
-        meta = {
-            "format_version": FORMAT_VERSION,
-            "mace_version": _mace_version,
-            "method": self.method,
-            "config": self.config,
-            "interrupted": self.interrupted,
-            "stopped_early": self.stopped_early,
-            "timings": self.timings,
-            "model_state": kind,
-            "model_class": _qualname(self.model),
-            "best_samples_saved": saved_samples,
-            "best_keep": self._best.keep,
-        }
-        (root / _META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
-        return root
+        return _saves.save_result(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], model: Any) -> TuneResult:
         """Read a run written by :meth:`save`, restoring its tensors into ``model``.
+
+        Every file is read and checked (checksums, keys, shapes) before ``model`` is
+        touched.
 
         Args:
             path: the directory given to :meth:`save`.
@@ -494,37 +475,11 @@ class TuneResult:
                 parameters are overwritten in place and it becomes ``result.model``.
 
         Raises:
-            InputError: unknown format version, missing files, or a model whose
-                parameters do not match the saved ones.
+            FormatError: no save there, an unknown format version, or a file that is
+                missing, damaged or from another save (the message names the file).
+            InputError: a model whose parameters do not match the saved ones.
         """
-        root = Path(path)
-        meta_file = root / _META_FILE
-        if not meta_file.is_file():
-            raise InputError(f"path: {str(root)!r} holds no saved TuneResult ({_META_FILE})")
-        meta = json.loads(meta_file.read_text())
-        version = meta.get("format_version")
-        if version != FORMAT_VERSION:
-            raise InputError(
-                f"path: {str(root)!r} has format_version {version!r}; this mace reads "
-                f"{FORMAT_VERSION}"
-            )
-        state = torch.load(root / _STATE_FILE, map_location="cpu", weights_only=True)
-        _restore_model(model, meta["model_state"], state["model"])
-        with np.load(root / _HISTORY_FILE, allow_pickle=False) as npz:
-            history = History(**{name: npz[name] for name in History.COLUMNS if name in npz})
-        buffer = _BestBuffer(int(meta.get("best_keep", 1)))
-        if meta.get("best_samples_saved") and len(state["best_scores"]):
-            buffer.update(state["best_samples"], state["best_scores"], torch.device("cpu"))
-        return cls(
-            model=model,
-            history=history,
-            interrupted=bool(meta["interrupted"]),
-            stopped_early=bool(meta["stopped_early"]),
-            method=str(meta["method"]),
-            config=dict(meta["config"]),
-            timings={k: float(v) for k, v in meta["timings"].items()},
-            best_buffer=buffer,
-        )
+        return _saves.load_result(cls, path, model)
 
 
 # --------------------------------------------------------------------------------------------
@@ -554,6 +509,7 @@ def tune(
     moves: int = 5,
     simulations: int | None = None,
     restarts: int = 1,
+    executor: Any = None,
 ) -> TuneResult:
     """Fine-tune ``model`` so that its samples score high on ``task``.
 
@@ -635,7 +591,10 @@ def tune(
             the others with seeds derived from it), and keep the run whose last draw has the
             highest working level — the score its best ⌊quantile·samples⌋ samples reach,
             what MACE maximises (ties: the earliest). ``result.restarts`` lists every run's
-            seed, level and time. The runs share nothing, so an executor can spread them.
+            seed, level and time. The runs share nothing, so ``executor`` can spread them.
+        executor: where the ``restarts`` run (:mod:`mace.executors`): ``None`` or
+            ``"serial"`` (in this process, one after the other), ``"ray"``, or an executor
+            object. Results are the same on every executor.
 
     Returns:
         a :class:`TuneResult`. Ctrl-C returns the partial result with ``interrupted=True``.
@@ -646,6 +605,135 @@ def tune(
     """
     _check_duck(model, "model", ("sample", "log_prob", "tunable_parameters"))
     _check_duck(task, "task", ("score",))
+    given = dict(locals())  # exactly the parameters, nothing else is bound yet
+    args = resolve_arguments(**{k: x for k, x in given.items() if k not in _NOT_ARGUMENTS})
+    seed, restarts = args.pop("seed"), args.pop("restarts")
+    if restarts > 1:
+        from mace.campaign import run_restarts
+
+        return run_restarts(model, task, seed, restarts, args, executor)
+    method = args["method"]
+    config: dict[str, Any] = {
+        **{k: args[k] for k in (*_INT_ARGUMENTS, "quantile", "lr", "method", "level")},
+        "seed": seed,
+        "nan_policy": args["nan_policy"],
+        "model_class": _qualname(model),
+        "task_class": _qualname(task),
+    }
+    if method == "subset":
+        config.update({k: args[k] for k in ("p0", "moves", "simulations")})
+    copies: list[Any] = []
+    t0 = time.perf_counter()
+    with _interrupt_guard() as guard:
+        try:
+            warm_up()  # torch's lazy optimiser imports, before the run's clock starts
+            return _run(model, task, guard, config, copies, dict(args, seed=seed))
+        except KeyboardInterrupt:  # before the loop could catch it: the copies, the set-up
+            return TuneResult(
+                model=copies[0] if copies else copy.deepcopy(model),
+                history=History.empty(),
+                interrupted=True,
+                stopped_early=False,
+                method=method,
+                config=config,
+                timings={"total": time.perf_counter() - t0},
+                best_buffer=_BestBuffer(args["samples"]),
+            )
+
+
+def _run(
+    model: Any,
+    task: Any,
+    guard: dict[str, bool],
+    config: dict[str, Any],
+    copies: list[Any],
+    a: dict[str, Any],
+) -> TuneResult:
+    """The body of :func:`tune` once its arguments are checked (``a``: those of
+    :func:`resolve_arguments`); ``copies`` receives the tuned copy as soon as it exists."""
+    steps, samples, resample_every, batch = (a[k] for k in _INT_ARGUMENTS)
+    quantile, lr, method, level, seed = (
+        a[k] for k in ("quantile", "lr", "method", "level", "seed")
+    )
+    progress, callback, nan_policy = a["progress"], a["callback"], a["nan_policy"]
+    update_threads, p0, moves, simulations = (
+        a[k] for k in ("update_threads", "p0", "moves", "simulations")
+    )
+    try:
+        tuned = copy.deepcopy(model)
+    except Exception as e:  # noqa: BLE001 - any failure means the model cannot be tuned
+        raise InputError(f"model: must support copy.deepcopy ({type(e).__name__}: {e})") from e
+    copies.append(tuned)
+    params = _tunable(tuned, require_grad=method != "best")
+    device = params[0].device if params else torch.device("cpu")
+    # a frozen copy of the model as given: IS weights its samples with it, and every method
+    # measures its ESS and KL to the prior against it
+    frozen = copy.deepcopy(model) if method != "best" else None
+    reference = frozen if method == "is" else None
+    diagnostics = Diagnostics(tuned, frozen, task, level)
+
+    runner: Any
+    if method == "subset":
+        from mace.subset import Subset
+
+        runner = Subset(
+            tuned, task, params, device, diagnostics,
+            samples=samples, level=level, p0=p0, moves=moves, simulations=simulations,
+            steps=steps, fit_batch=max(1, math.floor(quantile * batch + 1e-9)), lr=lr,
+            seed=seed, progress=bool(progress),
+            callback=callback, nan_policy=nan_policy, update_threads=update_threads,
+        )  # fmt: skip
+    else:
+        runner = _Loop(
+            tuned, task, reference, params, device,
+            steps=steps, samples=samples, period=resample_every, batch=batch,
+            quantile=quantile, lr=lr, method=method, seed=seed, progress=bool(progress),
+            callback=callback, nan_policy=nan_policy, update_threads=update_threads,
+            diagnostics=diagnostics,
+        )  # fmt: skip
+    runner.guard = guard
+    runner.run()
+    return TuneResult(
+        model=tuned,
+        history=runner.history(),
+        interrupted=runner.interrupted,
+        stopped_early=runner.stopped_early,
+        method=method,
+        config=config,
+        timings=runner.timings(),
+        best_buffer=runner.best,
+        subset=runner.outcome() if method == "subset" else None,
+    )
+
+
+#: The integer run lengths of :func:`tune`, in the order :func:`resolve_arguments` checks.
+_INT_ARGUMENTS = ("steps", "samples", "resample_every", "batch")
+#: :func:`tune`'s parameters that :func:`resolve_arguments` does not take.
+_NOT_ARGUMENTS = ("model", "task", "executor")
+
+
+def resolve_arguments(**given: Any) -> dict[str, Any]:
+    """:func:`tune`'s keyword arguments checked and completed (the schedule's values filled
+    in, defaults resolved), as a dict of the same names without ``schedule``.
+
+    Raises:
+        InputError: a bad argument (the message names it).
+        TypeError: a name that is not one of :func:`tune`'s keyword arguments.
+    """
+    for name in _NOT_ARGUMENTS:
+        if name in given:
+            raise TypeError(f"resolve_arguments() got an unexpected keyword argument {name!r}")
+    bound = inspect.signature(tune).bind_partial(**given)
+    bound.apply_defaults()
+    a = bound.arguments
+    schedule, steps, samples, resample_every, batch, quantile, lr, method, level = (
+        a[k] for k in ("schedule", *_INT_ARGUMENTS, "quantile", "lr", "method", "level")
+    )
+    seed, progress, callback, nan_policy, update_threads, p0, moves, simulations, restarts = (
+        a[k]
+        for k in ("seed", "progress", "callback", "nan_policy", "update_threads", "p0", "moves",
+                  "simulations", "restarts")
+    )  # fmt: skip
     if schedule is not None:
         if not isinstance(schedule, Schedule):
             raise _validate.fail("schedule", "a mace.Schedule or None", schedule)
@@ -687,27 +775,6 @@ def tune(
     if level is not None:
         level = _validate.real_in("level", level, 0.0, 1.0)
     restarts = _validate.positive_int("restarts", restarts)
-    if restarts > 1:
-        kwargs = dict(
-            steps=steps, samples=samples, resample_every=resample_every, batch=batch,
-            quantile=quantile, lr=lr, method=method, level=level, progress=progress,
-            callback=callback, nan_policy=nan_policy, update_threads=update_threads, p0=p0,
-            moves=moves, simulations=simulations,
-        )  # fmt: skip
-        seeds = [seed] + [_derived_seed(seed, 1000 + r) for r in range(1, restarts)]
-        runs = [tune(model, task, seed=sd, **kwargs) for sd in seeds]  # type: ignore[arg-type]
-        levels = [r.history.last("level") for r in runs]
-        pick = max(
-            range(restarts), key=lambda i: (-math.inf if math.isnan(levels[i]) else levels[i], -i)
-        )
-        chosen = runs[pick]
-        chosen.config["restarts"] = restarts
-        chosen.restarts = [
-            {"seed": sd, "level": lv, "time_s": r.timings["total"], "kept": i == pick}
-            for i, (sd, lv, r) in enumerate(zip(seeds, levels, runs, strict=True))
-        ]
-        chosen.timings = dict(chosen.timings, restarts_total=sum(r.timings["total"] for r in runs))
-        return chosen
     if method == "subset":
         if level is None:
             raise _validate.fail("level", "a level in [0, 1] for method='subset'", level)
@@ -720,64 +787,13 @@ def tune(
         if simulations < samples:
             raise _validate.fail("simulations", f"at least samples ({samples})", simulations)
 
-    try:
-        tuned = copy.deepcopy(model)
-    except Exception as e:  # noqa: BLE001 - any failure means the model cannot be tuned
-        raise InputError(f"model: must support copy.deepcopy ({type(e).__name__}: {e})") from e
-    params = _tunable(tuned, require_grad=method != "best")
-    device = params[0].device if params else torch.device("cpu")
-    # a frozen copy of the model as given: IS weights its samples with it, and every method
-    # measures its ESS and KL to the prior against it
-    frozen = copy.deepcopy(model) if method != "best" else None
-    reference = frozen if method == "is" else None
-    diagnostics = Diagnostics(tuned, frozen, task, level)
-
-    config: dict[str, Any] = {
-        "steps": steps,
-        "samples": samples,
-        "resample_every": resample_every,
-        "batch": batch,
-        "quantile": quantile,
-        "lr": lr,
-        "method": method,
-        "level": level,
-        "seed": seed,
-        "nan_policy": nan_policy,
-        "model_class": _qualname(model),
-        "task_class": _qualname(task),
-    }
-    runner: Any
-    if method == "subset":
-        from mace.subset import Subset
-
-        config.update(p0=p0, moves=moves, simulations=simulations)
-        runner = Subset(
-            tuned, task, params, device, diagnostics,
-            samples=samples, level=level, p0=p0, moves=moves, simulations=simulations,
-            steps=steps, fit_batch=max(1, math.floor(quantile * batch + 1e-9)), lr=lr,
-            seed=seed, progress=bool(progress),
-            callback=callback, nan_policy=nan_policy, update_threads=update_threads,
-        )  # fmt: skip
-    else:
-        runner = _Loop(
-            tuned, task, reference, params, device,
-            steps=steps, samples=samples, period=resample_every, batch=batch,
-            quantile=quantile, lr=lr, method=method, seed=seed, progress=bool(progress),
-            callback=callback, nan_policy=nan_policy, update_threads=update_threads,
-            diagnostics=diagnostics,
-        )  # fmt: skip
-    runner.run()
-    return TuneResult(
-        model=tuned,
-        history=runner.history(),
-        interrupted=runner.interrupted,
-        stopped_early=runner.stopped_early,
-        method=method,
-        config=config,
-        timings=runner.timings(),
-        best_buffer=runner.best,
-        subset=runner.outcome() if method == "subset" else None,
-    )
+    return {
+        "steps": steps, "samples": samples, "resample_every": resample_every, "batch": batch,
+        "quantile": quantile, "lr": lr, "method": method, "level": level, "seed": seed,
+        "progress": bool(progress), "callback": callback, "nan_policy": nan_policy,
+        "update_threads": update_threads, "p0": p0, "moves": moves,
+        "simulations": simulations, "restarts": restarts,
+    }  # fmt: skip
 
 
 class _Loop:
@@ -826,6 +842,9 @@ class _Loop:
         self.best = _BestBuffer(samples)
         self.interrupted = False
         self.stopped_early = False
+        #: set by :func:`tune`: ``guard["sigint"]`` is True once Ctrl-C was pressed
+        self.guard = {"sigint": False}
+        self._checked = 0  # steps whose loss was checked to be finite
         self.done = 0
         self.rows: list[Tensor] = []
         self.elapsed = np.zeros(steps)
@@ -859,12 +878,16 @@ class _Loop:
             fused = None
         t0 = perf()
         draw_threads = torch.get_num_threads()
+        on_cpu = self.device.type == "cpu"
         try:
             with _seeded(self.seed, self.device), _torch_threads(self.update_threads):
                 for t in range(self.steps):
+                    if self.guard["sigint"]:  # a Ctrl-C that a library swallowed
+                        raise KeyboardInterrupt
                     j = t % self.period
                     # --- draw and score (every `period` steps) ---------------------------
                     if j == 0:
+                        self._check_finite(t)
                         ta = perf()
                         with torch.no_grad(), _torch_threads(draw_threads):
                             x = self.model.sample(self.samples)
@@ -927,6 +950,10 @@ class _Loop:
                             tc = perf()
                             opt.zero_grad(set_to_none=True)
                             loss.backward()
+                        # on the CPU, a non-finite loss stops the run before its step, so
+                        # that the error can tell log_prob from a diverged Adam step
+                        if on_cpu and not math.isfinite(loss_f := float(loss.detach())):
+                            raise divergence(t, loss_f, self.params, self.lr)
                         opt.step()
                         self.t_log_prob += tb - ta
                         self.t_optimizer += perf() - tc
@@ -967,6 +994,7 @@ class _Loop:
                             if self.callback(t, record) is False:
                                 self.stopped_early = True
                                 break
+            self._check_finite(self.done)
         except KeyboardInterrupt:
             self.interrupted = True
         finally:
@@ -974,6 +1002,20 @@ class _Loop:
             if self.progress and self.done > bar.n:
                 bar.update(self.done - bar.n)
             bar.close()
+
+    def _check_finite(self, upto: int) -> None:
+        """Raise :class:`TuningError` when a loss of the steps before ``upto`` (not yet
+        checked) or a tunable parameter is not finite: one sync per draw."""
+        if self.method == "best" or upto <= self._checked:
+            return
+        losses = torch.stack([r[3] for r in self.rows[self._checked : upto]])
+        finite = torch.isfinite(losses)
+        params_ok = torch.stack([torch.isfinite(p.detach()).all() for p in self.params]).all()
+        if not bool(finite.all() & params_ok):
+            bad = (~finite).nonzero()
+            k = int(bad[0]) if len(bad) else upto - 1 - self._checked
+            raise divergence(self._checked + k, float(losses[k]), self.params, self.lr)
+        self._checked = upto
 
     def history(self) -> History:
         n = self.done
@@ -1021,6 +1063,8 @@ class _BestBuffer:
     def __init__(self, keep: int) -> None:
         self.keep = max(1, keep)
         self.chunks: list[tuple[Any, Tensor, torch.device]] = []
+        #: the type of the best samples of a loaded run that could not be saved
+        self.unsaved: str | None = None
         self._mergeable = True
         self._worst = -math.inf  # lowest kept score
 
@@ -1085,6 +1129,11 @@ class _BestBuffer:
     def top(self, n: int) -> tuple[Any, Tensor]:
         samples, scores = self.merged()
         if samples is None:
+            if self.unsaved is not None:
+                raise RuntimeError(
+                    f"the best samples (a {self.unsaved}) were not saved with this run: "
+                    "only tensors and dataclasses of tensors are"
+                )
             raise RuntimeError("no samples were scored before the run stopped")
         order = torch.sort(scores, descending=True, stable=True).indices[:n]
         if isinstance(samples, Tensor):
@@ -1161,6 +1210,50 @@ def _tunable(model: Any, *, require_grad: bool) -> list[Tensor]:
     if len(devices) > 1:
         raise InputError(f"model: its tunable parameters are on several devices: {devices}")
     return params
+
+
+def divergence(step: int, loss: float, params: list[Tensor], lr: float) -> TuningError:
+    """The error for a non-finite ``loss`` at ``step``: it blames the Adam step when the
+    parameters are no longer finite, the model's ``log_prob`` otherwise."""
+    bad = [i for i, p in enumerate(params) if not bool(torch.isfinite(p.detach()).all())]
+    if bad:
+        return TuningError(
+            f"the Adam step (lr={lr:g}) made tunable parameter(s) {bad} non-finite by step "
+            f"{step} (loss {loss}); use a smaller lr"
+        )
+    size = max((float(p.detach().abs().max()) for p in params if p.numel()), default=0.0)
+    hint = f" after steps with lr={lr:g}: a smaller lr may help" if size > 1e6 else ""
+    return TuningError(
+        f"log_prob: returned non-finite values on the minibatch of step {step} (loss {loss}); "
+        f"the tunable parameters are finite, up to |θ| = {size:.3g}{hint}"
+    )
+
+
+@contextlib.contextmanager
+def _interrupt_guard() -> Iterator[dict[str, bool]]:
+    """While :func:`tune` runs in the main thread with Python's default SIGINT handler, a
+    Ctrl-C is also recorded in the yielded dict, so that one swallowed by a library (torch's
+    lazy imports catch everything) still stops the run at the next step."""
+    import signal
+    import threading
+
+    hit = {"sigint": False}
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield hit
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        hit["sigint"] = True
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield hit
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _check_length(x: Any, n: int, step: int) -> None:
@@ -1312,46 +1405,3 @@ def _concat(items: list[Any]) -> Any:
                 raise TypeError(f"field {f.name!r} differs between batches")
         return dataclasses.replace(first, **changes)
     raise TypeError(f"cannot concatenate {type(first).__name__}")
-
-
-def _model_state(model: Any) -> tuple[str, dict[str, Tensor]]:
-    if callable(getattr(model, "state_dict", None)) and callable(
-        getattr(model, "load_state_dict", None)
-    ):
-        state = model.state_dict()
-        return "state_dict", {
-            k: (v.detach().cpu().clone() if isinstance(v, Tensor) else v) for k, v in state.items()
-        }
-    params = list(model.tunable_parameters())
-    return "tunable_parameters", {str(i): p.detach().cpu().clone() for i, p in enumerate(params)}
-
-
-def _restore_model(model: Any, kind: str, tensors: dict[str, Tensor]) -> None:
-    if kind == "state_dict":
-        if not callable(getattr(model, "load_state_dict", None)):
-            raise InputError(
-                f"model: a {type(model).__name__} has no load_state_dict, but the run was saved "
-                "from a state_dict"
-            )
-        try:
-            model.load_state_dict(tensors)
-        except (RuntimeError, KeyError, ValueError) as e:
-            raise InputError(f"model: does not match the saved state: {e}") from e
-        return
-    if kind != "tunable_parameters":
-        raise InputError(f"path: unknown model_state {kind!r} in the saved result")
-    _check_duck(model, "model", ("tunable_parameters",))
-    params = list(model.tunable_parameters())
-    if len(params) != len(tensors):
-        raise InputError(
-            f"model: has {len(params)} tunable parameters, the saved run has {len(tensors)}"
-        )
-    for i, p in enumerate(params):
-        saved = tensors[str(i)]
-        if p.shape != saved.shape:
-            raise InputError(
-                f"model: tunable parameter {i} has shape {tuple(p.shape)}, saved "
-                f"{tuple(saved.shape)}"
-            )
-        with torch.no_grad():
-            p.copy_(saved)

@@ -29,12 +29,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from mace import _validate
 from mace.errors import InputError
+
+if TYPE_CHECKING:  # trimesh is imported where meshes are built (0.6 s off `import mace`)
+    import trimesh
 
 __all__ = [
     "AirplaneParams",
@@ -137,6 +140,8 @@ def _rings(xs: np.ndarray, radii: np.ndarray, zs: np.ndarray, sections: int) -> 
 
 
 def _hull(points: np.ndarray) -> trimesh.Trimesh:
+    import trimesh
+
     return trimesh.convex.convex_hull(points)
 
 
@@ -280,6 +285,8 @@ def airplane_mesh(p: AirplaneParams, normalize: bool = True) -> trimesh.Trimesh:
                 ]
             )
             parts += [_hull(ring), _hull(pylon)]
+    import trimesh
+
     mesh = trimesh.util.concatenate(parts)
     if normalize:
         mesh = _normalized(mesh)
@@ -292,6 +299,8 @@ def _normalized(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     centroid = (mesh.triangles_center * areas[:, None]).sum(axis=0) / areas.sum()
     v = mesh.vertices - centroid
     v /= np.linalg.norm(v, axis=1).max()
+    import trimesh
+
     return trimesh.Trimesh(vertices=v, faces=mesh.faces, process=False)
 
 

@@ -356,6 +356,7 @@ class Domain:
         json_path: str | Path | None = None,
         reference_draws: int | None = None,
         reference_n: int = 48,
+        executor: Any = None,
     ) -> Evaluation:
         """Every method on ``n`` held-out observations (default :attr:`eval_observations`) ×
         ``seeds``; mean ± std of each metric over them, one table per observation group.
@@ -369,42 +370,56 @@ class Domain:
         ``reference_n`` samples each side), next to the noise floor (two halves of the
         reference at the same count) and, for subset simulation, its population's ("ED pop.
         to reference"). Observations whose event is too rare for ``2·reference_n``
-        accepted samples get NaN there."""
+        accepted samples get NaN there.
+
+        ``executor`` (:mod:`mace.executors`: ``None``/``"serial"``, ``"ray"``, an executor
+        object) runs the observation × seed runs (and the references) where it runs them;
+        the tables are the same on every executor."""
         from tqdm.auto import tqdm
+
+        from mace.executors import get_executor
 
         n = v.positive_int("n", self.eval_observations if n is None else n)
         seeds = tuple(v.seed("seeds", s) for s in seeds)
         if not seeds:
             raise v.fail("seeds", "at least one seed", seeds)
         methods = self._check_methods(methods)
-        obs = self.observations(n)
-        prior = None if self._conditional_prior else self.prior()
-        per: dict[str, dict[str, dict[str, list[float]]]] = {}
-        kept: dict[str, dict[int, dict[str, Run]]] = {}
-        refs: dict[str, Any] = {}
         if reference_draws is not None:
             reference_draws = v.positive_int("reference_draws", reference_draws)
             reference_n = v.int_at_least("reference_n", reference_n, 2)
-        bar = tqdm(total=len(obs) * len(seeds), desc=f"eval {self.name}", disable=not progress)
-        for i, o in enumerate(obs):
-            offset = o.seed if o.seed is not None else i
-            for s in seeds:
-                runs = self.run(o, methods, seed=s + offset, steps=steps, prior=prior)
-                group = per.setdefault(o.group, {})
-                ref = refs.get(o.name)
-                if reference_draws is not None and o.name not in refs:
-                    ref = refs[o.name] = self._reference_or_none(o, reference_draws, reference_n)
-                for m, r in runs.items():
-                    row = self.run_metrics(r, o, s + offset)
-                    if reference_draws is not None:
-                        row.update(self._reference_rows(r, o, ref, reference_n, s + offset))
-                    col = group.setdefault(self.label(m), {})
-                    for k, x in row.items():
-                        col.setdefault(k, []).append(float(x))
-                if keep_runs:
-                    kept.setdefault(o.name, {})[s] = runs
-                bar.update(1)
+        ex = get_executor(executor)
+        obs = self.observations(n)
+        prior = None if self._conditional_prior else self.prior()
+        refs: dict[str, Any] = {}
+        if reference_draws is not None:
+            first = list({o.name: o for o in obs}.values())
+            items = [(o, reference_draws, reference_n) for o in first]
+            for i, ref in ex.map(_reference_unit, items, shared=self):
+                refs[first[i].name] = ref
+        units = [(i, s + (o.seed if o.seed is not None else i)) for i, o in enumerate(obs)
+                 for s in seeds]  # fmt: skip
+        items = [
+            (obs[i], sd, methods, steps, refs.get(obs[i].name), reference_draws is not None,
+             reference_n, keep_runs)
+            for i, sd in units
+        ]  # fmt: skip
+        done: dict[int, tuple[dict[str, dict[str, float]], Any]] = {}
+        bar = tqdm(total=len(units), desc=f"eval {self.name} ({ex.name})", disable=not progress)
+        for u, out in ex.map(_evaluate_unit, items, shared=(self, prior)):
+            done[u] = out
+            bar.update(1)
         bar.close()
+        per: dict[str, dict[str, dict[str, list[float]]]] = {}
+        kept: dict[str, dict[int, dict[str, Run]]] = {}
+        for u, (i, _) in enumerate(units):
+            rows, runs = done[u]
+            group = per.setdefault(obs[i].group, {})
+            for label, row in rows.items():
+                col = group.setdefault(label, {})
+                for k, x in row.items():
+                    col.setdefault(k, []).append(float(x))
+            if keep_runs:
+                kept.setdefault(obs[i].name, {})[seeds[u % len(seeds)]] = runs
         summary = {
             g: {m: {k: _mean_std(x) for k, x in cols.items()} for m, cols in t.items()}
             for g, t in per.items()
@@ -419,6 +434,27 @@ class Domain:
             if verbose:
                 print(f"\nwrote {path}")
         return ev
+
+    def _evaluate_one(
+        self,
+        prior: Any,
+        o: Observation,
+        seed: int,
+        methods: tuple[str, ...],
+        steps: int | None,
+        ref: Any,
+        with_reference: bool,
+        reference_n: int,
+    ) -> tuple[dict[str, dict[str, float]], dict[str, Run]]:
+        """One observation and seed of :meth:`evaluate`: ``{label: metrics}`` and the runs."""
+        runs = self.run(o, methods, seed=seed, steps=steps, prior=prior)
+        rows = {}
+        for m, r in runs.items():
+            row = self.run_metrics(r, o, seed)
+            if with_reference:
+                row.update(self._reference_rows(r, o, ref, reference_n, seed))
+            rows[self.label(m)] = row
+        return rows, runs
 
     def _reference_or_none(self, o: Observation, draws: int, n: int) -> Any:
         level = self.schedule_for(o).level
@@ -762,6 +798,20 @@ def _concat(parts: list[Any]) -> Any:
     if isinstance(first, torch.Tensor):
         return torch.cat(parts)
     return torch.cat([torch.as_tensor(getattr(p, "points", p)) for p in parts])
+
+
+def _reference_unit(domain: Domain, item: tuple[Observation, int, int]) -> Any:
+    """An executor unit of :meth:`Domain.evaluate`: one observation's reference."""
+    return domain._reference_or_none(*item)
+
+
+def _evaluate_unit(shared: tuple[Domain, Any], item: tuple) -> tuple[dict, Any]:
+    """An executor unit of :meth:`Domain.evaluate`: one observation and seed (the runs are
+    sent back only when they are kept)."""
+    domain, prior = shared
+    *args, keep_runs = item
+    rows, runs = domain._evaluate_one(prior, *args)
+    return rows, (runs if keep_runs else None)
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:

@@ -43,7 +43,7 @@ def _as_points(x: Any) -> Tensor:
     """The (n, N, 3) points of a raw tensor / array or of an object with ``.points``."""
     pts = getattr(x, "points", x)
     if isinstance(pts, np.ndarray):
-        pts = torch.from_numpy(pts)
+        pts = torch.from_numpy(np.require(pts, requirements=["W"]))
     if not isinstance(pts, Tensor):
         raise _validate.fail("x", "a tensor (n, N, 3) or an object with .points", type(x).__name__)
     if pts.ndim == 2 and pts.shape[-1] == 3:
@@ -98,7 +98,7 @@ class CompletionTask:
                 one_sided,
             )
         if isinstance(partial, np.ndarray):
-            partial = torch.from_numpy(np.ascontiguousarray(partial))
+            partial = torch.from_numpy(np.require(partial, requirements=["C", "W"]))
         if not isinstance(partial, Tensor):
             raise _validate.fail(
                 "partial", "a numpy array or torch tensor (M, 3)", type(partial).__name__

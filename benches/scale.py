@@ -1,0 +1,105 @@
+"""Scale-out: grasp observations tuned serially against Ray with 2 workers, same run.
+
+Run: ``python benches/scale.py [--observations 8] [--steps N]`` (needs ``mace[ray]``). Ray
+runs on loopback only: the script re-runs itself inside a private network namespace
+(``unshare -n``, loopback up) unless it is already in one (``MACE_RAY_NETNS=1``).
+
+Each observation is tuned with the grasp domain's schedule on the shipped prior. Reported:
+observations per minute of
+
+- serial: ``mace.tune_many`` in this process with the default threads (torch and the Rust
+  core use every CPU), timed twice (before and after Ray) and averaged;
+- Ray, cold: a fresh local Ray with ``num_cpus=2`` and one task per CPU, including the
+  workers' first import of torch and mace and the prior's trip through the object store;
+- Ray, warm: the same campaign again on the same workers;
+
+and Ray's overhead per task: (wall time × workers − the tunings' own time) / tasks, as a
+share of one tuning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+WORKERS = 2
+
+
+def _in_namespace() -> int:
+    inner = f"ip link set lo up && exec {sys.executable} {' '.join(map(repr, sys.argv))}"
+    env = dict(os.environ, MACE_RAY_NETNS="1", RAY_USAGE_STATS_ENABLED="0")
+    for prefix in (["unshare", "-n"], ["unshare", "-rn"]):
+        probe = shutil.which("unshare") and subprocess.run([*prefix, "true"], capture_output=True)
+        if probe and probe.returncode == 0:
+            return subprocess.run([*prefix, "sh", "-c", inner], env=env).returncode
+    print("cannot make a private network namespace (unshare -n)", file=sys.stderr)
+    return 1
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--observations", type=int, default=8)
+    p.add_argument("--steps", type=int, default=None, help="default: the schedule's")
+    args = p.parse_args()
+
+    import ray
+
+    import mace
+    from mace import domains
+    from mace.executors import RayExecutor
+
+    d = domains.get("grasp")
+    schedule = d.schedule.replace(steps=args.steps)
+    obs = d.observations(args.observations)
+    tasks = [d.task(o) for o in obs]
+    prior = d.prior()
+    mace.tuning.warm_up()
+    n = len(tasks)
+
+    def serial() -> tuple[float, float]:
+        t0 = time.perf_counter()
+        c = mace.tune_many(prior, tasks, schedule=schedule, progress=False)
+        return time.perf_counter() - t0, c.timings["tuning"]
+
+    def wide() -> tuple[float, float]:
+        t0 = time.perf_counter()
+        c = mace.tune_many(
+            prior, tasks, schedule=schedule, executor=RayExecutor(cpus_per_task=1), progress=False
+        )
+        assert not c.errors and len(c.completed) == n
+        return time.perf_counter() - t0, c.timings["tuning"]
+
+    s1 = serial()
+    t0 = time.perf_counter()
+    ray.init(num_cpus=WORKERS, include_dashboard=False, log_to_driver=False)
+    start_s = time.perf_counter() - t0
+    cold = wide()
+    warm = wide()
+    ray.shutdown()
+    s2 = serial()
+    s_wall = (s1[0] + s2[0]) / 2
+    one = (s1[1] + s2[1]) / (2 * n)
+
+    print(f"\n{n} grasp observations, {schedule.describe()}; {os.cpu_count()} CPUs")
+    print(f"serial runs: {s1[0]:.1f} s and {s2[0]:.1f} s; one tuning {one:.2f} s")
+    print(f"ray.init (local, {WORKERS} CPUs): {start_s:.1f} s (not counted below)\n")
+    print("| run | wall s | obs/min | vs serial | one tuning s | Ray overhead/task |")
+    print("|---|---:|---:|---:|---:|---:|")
+    print(f"| serial | {s_wall:.1f} | {60 * n / s_wall:.1f} | 1.00× | {one:.2f} | — |")
+    for name, (wall, tuning) in (("Ray, cold", cold), ("Ray, warm", warm)):
+        per = tuning / n
+        overhead = (wall * WORKERS - tuning) / n
+        print(
+            f"| {name} ({WORKERS}×1 CPU) | {wall:.1f} | {60 * n / wall:.1f} | "
+            f"{s_wall / wall:.2f}× | {per:.2f} | {overhead * 1e3:.0f} ms "
+            f"({100 * overhead / per:.1f}%) |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main() if os.environ.get("MACE_RAY_NETNS") == "1" else _in_namespace())
