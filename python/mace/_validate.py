@@ -82,13 +82,15 @@ def nonneg_int(name: str, value: Any) -> int:
 
 def finite_real(name: str, value: Any) -> float:
     """``value`` as a finite ``float`` (bools and non-numbers are refused)."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, numbers.Real)
-        or not math.isfinite(float(value))
-    ):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise fail(name, "a finite number", value)
-    return float(value)
+    try:
+        v = float(value)
+    except (OverflowError, ValueError):  # an int beyond float64
+        raise fail(name, "a finite number", value) from None
+    if not math.isfinite(v):
+        raise fail(name, "a finite number", value)
+    return v
 
 
 def positive_real(name: str, value: Any) -> float:
@@ -160,3 +162,13 @@ def vector(name: str, value: Any, size: int = 3) -> np.ndarray:
     if arr.shape != (size,) or not np.all(np.isfinite(arr)):
         raise fail(name, f"{size} finite numbers", value)
     return arr
+
+
+def rng(name: str, seed: Any) -> np.random.Generator:
+    """A numpy Generator from ``seed``: a Generator (used as it is), None (fresh entropy) or
+    a non-negative integer; anything else is refused, naming ``name``."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is not None and (not _is_int(seed) or seed < 0):
+        raise fail(name, "a non-negative integer seed, a numpy Generator or None", seed)
+    return np.random.default_rng(None if seed is None else int(seed))

@@ -206,7 +206,7 @@ def numerical_ik(
         if not np.all(np.isfinite(init)):
             raise InputError("initial: expected finite configurations, got NaN or inf")
     total = max(int(restarts), len(init))
-    rng = np.random.default_rng(seed)
+    rng = _validate.rng("seed", seed)
     best_q, best_d = None, np.inf
     done = 0
     while done < total:

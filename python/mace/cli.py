@@ -16,6 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from mace import _validate as v
 from mace import domains
 from mace.errors import InputError
 
@@ -189,7 +190,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     d, _ = domains.get(args.domain).from_arguments(args, "eval")
-    count = d.eval_seeds if args.seeds is None else max(args.seeds, 1)
+    count = d.eval_seeds if args.seeds is None else v.positive_int("--seeds", args.seeds)
     seeds = tuple(args.seed + i for i in range(count))
     executor = None
     if args.executor == "ray":
@@ -252,8 +253,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (InputError, FileNotFoundError) as err:
+    except InputError as err:
         print(f"mace {args.command}: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a folder or file that cannot be made, read or written
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"mace {args.command}: {where}{err.strerror or err}", file=sys.stderr)
         return 2
 
 

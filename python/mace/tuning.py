@@ -44,6 +44,10 @@ Callback = Callable[[int, dict[str, Any]], "bool | None"]
 _METHODS: tuple[str, ...] = ("mace", "is", "best", "subset")
 _NAN_POLICIES: tuple[str, ...] = ("raise", "zero")
 _BAR_INTERVAL = 0.1  # seconds between progress-bar refreshes
+#: The most steps (and restarts) of one run: its history is allocated up front.
+MAX_STEPS = 10**7
+#: The most samples per draw.
+MAX_SAMPLES = 10**8
 
 
 # --------------------------------------------------------------------------------------------
@@ -755,8 +759,8 @@ def resolve_arguments(**given: Any) -> dict[str, Any]:
     ):
         if value is None:
             raise _validate.fail(name, "a value (or a schedule=)", value)
-    steps = _validate.positive_int("steps", steps)
-    samples = _validate.positive_int("samples", samples)
+    steps = _validate.int_in("steps", steps, 1, MAX_STEPS)
+    samples = _validate.int_in("samples", samples, 1, MAX_SAMPLES)
     resample_every = _validate.positive_int("resample_every", resample_every)
     if batch is None:
         batch = max(1, samples // 2)
@@ -770,11 +774,11 @@ def resolve_arguments(**given: Any) -> dict[str, Any]:
     if callback is not None and not callable(callback):
         raise _validate.fail("callback", "a callable or None", callback)
     if update_threads is not None:
-        update_threads = _validate.positive_int("update_threads", update_threads)
+        update_threads = _validate.int_in("update_threads", update_threads, 1, 1024)
     nan_policy = _validate.choice("nan_policy", nan_policy, _NAN_POLICIES)
     if level is not None:
         level = _validate.real_in("level", level, 0.0, 1.0)
-    restarts = _validate.positive_int("restarts", restarts)
+    restarts = _validate.int_in("restarts", restarts, 1, MAX_STEPS)
     if method == "subset":
         if level is None:
             raise _validate.fail("level", "a level in [0, 1] for method='subset'", level)
@@ -1278,13 +1282,22 @@ def _as_scores(raw: Any, n: int, step: int, nan_policy: str) -> tuple[Tensor, in
     """Validate ``task.score`` output; returns float64 scores and the number of bad ones."""
     if isinstance(raw, Tensor):
         s = raw.detach()
+        if s.is_nested or s.is_meta:
+            kind = "nested" if s.is_nested else "meta (data-less)"
+            raise SimulationError(f"task.score returned a {kind} tensor at step {step}")
+        if s.layout != torch.strided:  # sparse
+            s = s.to_dense()
+        s = s.resolve_conj().resolve_neg()
     else:
         try:
-            s = torch.as_tensor(np.asarray(raw))
+            arr = np.asarray(raw)
+            if not arr.dtype.isnative:  # big-endian scores: numbers all the same
+                arr = arr.astype(arr.dtype.newbyteorder("="))
+            s = torch.as_tensor(arr)
         except (TypeError, ValueError, RuntimeError) as e:
             raise SimulationError(
                 f"task.score must return a tensor or array of shape ({n},), got "
-                f"{type(raw).__name__} at step {step}"
+                f"{type(raw).__name__} at step {step} ({e})"
             ) from e
     if s.shape != (n,):
         raise SimulationError(

@@ -326,7 +326,7 @@ def sample_surface(
     inside each drawn triangle. Returns ``(points, 3)`` float32.
     """
     points = _validate.positive_int("points", points)
-    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    rng = _validate.rng("rng", rng)
     areas = np.asarray(mesh.area_faces, dtype=np.float64)
     cdf = np.cumsum(areas)
     face = np.searchsorted(cdf, rng.uniform(0.0, cdf[-1], points), side="right")
@@ -362,7 +362,7 @@ def random_z_rotation(
 ) -> np.ndarray:
     """The seed's augmentation: rotate each cloud about z by an angle uniform in
     ``[−max_angle, max_angle]`` (default π/4)."""
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    rng = _validate.rng("seed", seed)
     clouds = np.asarray(clouds)
     return rotate_z(clouds, rng.uniform(-max_angle, max_angle, clouds.shape[0]))
 
@@ -378,6 +378,7 @@ def airplanes(n: int, points: int = 2048, seed: int = 0, rotate: bool = False) -
     """
     n = _validate.nonneg_int("n", n)
     points = _validate.positive_int("points", points)
+    seed = _validate.nonneg_int("seed", seed)
     out = np.empty((n, points, 3), dtype=np.float32)
     for i in range(n):
         shape_rng, point_rng = _streams(seed, i)

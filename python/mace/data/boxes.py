@@ -8,6 +8,7 @@ using a randomly sampled hyperplane". This module generates both, vectorised in 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -62,7 +63,7 @@ class BoxParams:
 
 
 def _rng(seed: int | np.random.Generator | None) -> np.random.Generator:
-    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    return _validate.rng("seed", seed)
 
 
 def boxes(
@@ -121,6 +122,8 @@ def box_surface(
     bad = size[~(np.isfinite(size) & (size > 0))]
     if bad.size:
         raise _validate.fail("params", "finite box sizes > 0", float(bad[0]))
+    if not np.all(np.isfinite(angle)):
+        raise _validate.fail("params", "finite angles", float(angle[~np.isfinite(angle)][0]))
     rng = _rng(seed)
     n = len(size)
 
@@ -160,25 +163,36 @@ class Plane:
     offset: float
 
     def __post_init__(self) -> None:
-        normal = np.asarray(self.normal, dtype=np.float64).reshape(-1)
+        try:
+            normal = np.asarray(self.normal, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError, OverflowError):
+            raise _validate.fail("normal", "3 finite numbers", self.normal) from None
         if normal.shape != (3,) or not np.all(np.isfinite(normal)):
             raise _validate.fail("normal", "3 finite numbers", self.normal)
-        norm = float(np.linalg.norm(normal))
-        if norm == 0.0:
+        offset = _validate.finite_real("offset", self.offset)
+        # normalised in two steps, so that neither 1e200 nor 1e-200 over- or underflows
+        scale = float(np.max(np.abs(normal)))
+        if scale == 0.0:
             raise _validate.fail("normal", "a non-zero vector", self.normal)
-        offset = float(self.offset)
-        if not np.isfinite(offset):
-            raise _validate.fail("offset", "a finite number", self.offset)
-        normal.setflags(write=False)
-        object.__setattr__(self, "normal", normal / norm)
-        object.__setattr__(self, "offset", offset / norm)
+        unit = normal / scale
+        norm = float(np.linalg.norm(unit))
+        unit = unit / norm
+        offset = offset / scale / norm
+        if not math.isfinite(offset):
+            raise _validate.fail("offset", "an offset finite relative to |normal|", self.offset)
+        unit.setflags(write=False)
+        object.__setattr__(self, "normal", unit)
+        object.__setattr__(self, "offset", offset)
 
     def signed_distance(self, points: ArrayT) -> ArrayT:
         """``normal · p - offset`` for points (..., 3); numpy or torch in, same out."""
         if isinstance(points, torch.Tensor):
-            normal = torch.as_tensor(self.normal, dtype=points.dtype, device=points.device)
-            return points @ normal - self.offset
+            dt = points.dtype if points.dtype in (torch.float32, torch.float64) else torch.float64
+            normal = torch.tensor(self.normal, dtype=dt, device=points.device)
+            return points.to(dt) @ normal - self.offset
         pts = np.asarray(points)
+        if pts.dtype not in (np.float32, np.float64):  # ints, float16, ...: in float64
+            pts = pts.astype(np.float64)
         return pts @ self.normal.astype(pts.dtype, copy=False) - self.offset
 
     def keep(self, points: ArrayT) -> ArrayT:

@@ -223,7 +223,7 @@ class ShapeNetClouds:
         drawn with replacement only if a cloud has fewer); without it all clouds must have
         the same number of points.
         """
-        rng = np.random.default_rng(seed)
+        rng = _validate.rng("seed", seed)
         clouds = []
         for pts in self:
             if points is not None:

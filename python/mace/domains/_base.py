@@ -540,6 +540,8 @@ class Domain:
         kind: str,
     ) -> dict[str, Any]:
         folder = Path(out) if out is not None else Path(f"mace-{kind}") / self.name
+        if folder.exists() and not folder.is_dir():
+            raise v.fail("out", "a folder (or a path to make one)", str(folder))
         t0 = time.perf_counter()
         runs = self.run(o, methods, seed=seed, steps=steps, progress=progress)
         table = {self.label(m): self.run_metrics(r, o, seed) for m, r in runs.items()}

@@ -58,6 +58,8 @@ def load(name: str, **kwargs: Any) -> Any:
     N(0, σ_z²)); ``load("panda-ik", target=(x, y, z), base_position=None)`` →
     :class:`mace.models.AutoregressiveIK` conditioned on ``target`` (see :func:`load_ik`).
     """
+    if not isinstance(name, str):
+        raise InputError(f"name: expected one of {available()}, got {name!r}")
     try:
         loader = _LOADERS[name]
     except KeyError:

@@ -64,7 +64,16 @@ class ReachTask:
 
     def check(self, x: Any) -> ArmCheck:
         """The checker's detailed result for configurations ``x`` ``(n, dof)`` (numpy)."""
-        q = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else x
+        if isinstance(x, torch.Tensor):
+            q: Any = x.detach().cpu()
+            if q.dtype not in (torch.float32, torch.float64):  # bfloat16 has no numpy dtype
+                q = q.to(torch.float64)
+            q = q.numpy()
+        else:
+            q = x
+        if np.ndim(q) != 2:
+            dof = self.robot.dof
+            raise _validate.fail_shape("x", f"configurations of shape (n, {dof})", np.shape(q))
         return self.checker.check_detailed(q)
 
     def score(self, x: Any) -> torch.Tensor:

@@ -95,7 +95,7 @@ class CompletionDomain(CloudDomainMixin, Domain):
 
     def observations(self, n: int, seed: int = 0) -> list[Observation]:
         n = v.positive_int("n", n)
-        seed = v.seed("seed", seed)
+        seed = v.nonneg_int("seed", seed)
         out: list[Observation] = []
         for i in range(n):
             s = seed + i

@@ -178,8 +178,7 @@ class ReachDomain(Domain):
         )
 
     def from_arguments(self, args: Any, command: str) -> tuple[Domain, dict[str, Any]]:
-        if args.threads and args.threads > 0:
-            torch.set_num_threads(args.threads)
+        torch.set_num_threads(v.int_in("--threads", args.threads, 1, 1024))
         scenes_ = None if getattr(args, "scene", None) is None else (args.scene,)
         d = self.configured(
             scenes=scenes_,

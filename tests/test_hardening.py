@@ -1,0 +1,181 @@
+"""Regression tests of the hardening issue (#15) on the Python layer: each defect it lists,
+fixed (the Rust core's are in ``test_hardening_core.py``; saves, interrupts and a diverging
+tuning in ``test_campaign.py``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+from torch import Tensor
+
+import mace
+from mace import cli, data, tasks
+from mace.errors import InputError, SimulationError
+from mace.models import Gaussian
+
+KW: dict[str, Any] = dict(steps=4, samples=16, resample_every=2, quantile=0.25, lr=0.05)
+
+
+class Target:
+    def score(self, x: Tensor) -> Tensor:
+        return torch.exp(-(x**2).sum(1))
+
+
+# --------------------------------------------------------------------------------------------
+# 3, 6: geometry in float64 whatever the input dtype; planes normalised and refused when
+# degenerate; generators refuse NaN
+# --------------------------------------------------------------------------------------------
+
+
+def test_a_plane_with_a_huge_or_tiny_normal_is_normalised_without_overflow() -> None:
+    for size in (1e200, 1e-200, 1.0):
+        p = data.Plane(normal=(size, 0.0, 0.0), offset=2.0 * size)
+        np.testing.assert_allclose(p.normal, [1.0, 0.0, 0.0])
+        assert p.offset == pytest.approx(2.0)
+    with pytest.raises(InputError, match="^normal: expected a non-zero vector"):
+        data.Plane(normal=(0.0, 0.0, 0.0), offset=0.0)
+    with pytest.raises(InputError, match="^offset: expected an offset finite relative"):
+        data.Plane(normal=(1e-320, 0.0, 0.0), offset=1.0)
+    with pytest.raises(InputError, match="^offset:"):
+        data.Plane(normal=(1.0, 0.0, 0.0), offset=float("nan"))
+
+
+def test_an_integer_cloud_is_cut_in_the_documented_range() -> None:
+    cloud = (data.boxes(1, points=1000)[0] * 1000).astype(np.int64)
+    fractions = [len(data.random_cut(cloud, seed=s)[0]) / 1000 for s in range(20)]
+    assert min(fractions) >= 0.19 and max(fractions) <= 0.81
+    plane = data.Plane(normal=(1.0, 1.0, 0.0), offset=0.0)
+    np.testing.assert_allclose(plane.signed_distance(np.array([[3, 1, 0]])), [4 / np.sqrt(2)])
+    t = plane.signed_distance(torch.tensor([[3, 1, 0]]))
+    assert t.dtype == torch.float64 and float(t[0]) == pytest.approx(4 / np.sqrt(2))
+
+
+def test_box_surface_refuses_a_nan_angle() -> None:
+    params = data.BoxParams(size=np.array([[1.0, 1.0, 1.0]]), angle=np.array([np.nan]))
+    with pytest.raises(InputError, match="^params: expected finite angles"):
+        data.box_surface(params, 16)
+
+
+# --------------------------------------------------------------------------------------------
+# 15, 16: seeds, names and shapes named in the error
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "3", -(2**200)])
+def test_generators_name_a_bad_seed(seed: Any) -> None:
+    with pytest.raises(InputError, match="^seed: expected a non-negative integer seed"):
+        data.boxes(1, seed=seed)
+    with pytest.raises(InputError, match="^seed:"):
+        data.airplanes(1, seed=seed)
+    with pytest.raises(InputError, match="^seed:"):
+        mace.domains.get("completion").observations(1, seed=seed)
+
+
+def test_a_prior_name_that_is_not_a_string_is_named() -> None:
+    with pytest.raises(InputError, match=r"^name: expected one of .*, got \['boxes'\]"):
+        mace.priors.load(["boxes"])  # type: ignore[arg-type]
+
+
+def test_reach_score_names_a_single_configuration_and_takes_bfloat16() -> None:
+    task = tasks.ReachTask(target=[0.4, 0.0, 0.4])
+    with pytest.raises(InputError, match=r"^x: expected configurations of shape \(n, 7\)"):
+        task.score(np.zeros(7, np.float32))
+    a = task.score(torch.zeros(2, 7, dtype=torch.bfloat16))
+    b = task.score(torch.zeros(2, 7))
+    assert a.dtype == torch.float32 and torch.equal(a, b)
+
+
+# --------------------------------------------------------------------------------------------
+# 18: run lengths and thread counts bounded at the boundary; scores in any byte order and
+# tensor layout
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(steps=10**12), "^steps: expected an integer in"),
+        (dict(samples=10**12), "^samples: expected an integer in"),
+        (dict(update_threads=2**40), "^update_threads: expected an integer in"),
+        (dict(restarts=10**12), "^restarts: expected an integer in"),
+    ],
+)
+def test_huge_run_lengths_are_refused_naming_the_argument(kwargs: dict, match: str) -> None:
+    with pytest.raises(InputError, match=match):
+        mace.tune(Gaussian(2), Target(), progress=False, **(KW | kwargs))
+
+
+class ScoresAs:
+    def __init__(self, convert: Any) -> None:
+        self.convert = convert
+
+    def score(self, x: Tensor) -> Any:
+        return self.convert(torch.exp(-(x**2).sum(1)))
+
+
+@pytest.mark.parametrize(
+    "convert",
+    [
+        lambda s: s.numpy().astype(">f8"),  # big-endian
+        lambda s: s.to_sparse(),
+        lambda s: (-s)._neg_view(),  # a negative-bit view of −s: the scores themselves
+    ],
+    ids=["big-endian", "sparse", "neg-bit"],
+)
+def test_scores_in_any_byte_order_or_layout_are_the_same_scores(convert: Any) -> None:
+    plain = mace.tune(Gaussian(2), Target(), progress=False, **KW)
+    other = mace.tune(Gaussian(2), ScoresAs(convert), progress=False, **KW)
+    np.testing.assert_array_equal(plain.history.mean, other.history.mean)
+
+
+@pytest.mark.filterwarnings("ignore:The PyTorch API of nested tensors")
+def test_meta_and_nested_scores_are_refused_clearly() -> None:
+    meta = ScoresAs(lambda s: torch.empty(len(s), device="meta"))
+    with pytest.raises(SimulationError, match="meta .*tensor at step 0"):
+        mace.tune(Gaussian(2), meta, progress=False, **KW)
+    nested = ScoresAs(lambda s: torch.nested.nested_tensor([s[:3], s[3:]]))
+    with pytest.raises(SimulationError, match="nested tensor at step 0"):
+        mace.tune(Gaussian(2), nested, progress=False, **KW)
+
+
+# --------------------------------------------------------------------------------------------
+# 19: the CLI: one line and exit status 2 on every user error
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["demo", "completion", "--steps", "0"], "steps: expected an integer ≥ 1"),
+        (["demo", "completion", "--seed", "-1"], "seed: expected"),
+        (["demo", "grasp", "--seed", "-1"], "seed: expected"),
+        (["demo", "reach", "--threads", "-1"], "--threads: expected an integer in [1, 1024]"),
+        (["eval", "reach", "--tol", "nan", "-n", "1"], "tol: expected a finite number > 0"),
+        (["eval", "grasp", "--seeds", "0"], "--seeds: expected an integer ≥ 1"),
+        (["eval", "grasp", "-n", "0"], "n: expected an integer ≥ 1"),
+        (["eval", "grasp", "--address", "127.0.0.1:1"], "--address: only with --executor ray"),
+        (["train", "boxes", "--iterations", "-1"], "iterations: expected an integer ≥ 0"),
+        (["infer", "completion", "--observation", "/nonexistent.ply"], "/nonexistent.ply"),
+    ],
+)
+def test_cli_user_errors_are_one_line_and_exit_2(
+    argv: list[str], says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err
+
+
+def test_cli_output_that_is_a_file_is_refused_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    target = tmp_path / "a-file"
+    target.write_text("mine")
+    assert cli.main(["demo", "completion", "--out", str(target), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"mace demo: out: expected a folder (or a path to make one), got '{target}'"]
+    assert target.read_text() == "mine"
