@@ -179,3 +179,81 @@ def test_cli_output_that_is_a_file_is_refused_before_any_work(
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"mace demo: out: expected a folder (or a path to make one), got '{target}'"]
     assert target.read_text() == "mine"
+
+
+# --------------------------------------------------------------------------------------------
+# 9, 10: a damaged save raises FormatError (an InputError) naming the file, never a raw error
+# --------------------------------------------------------------------------------------------
+
+
+def test_every_tampered_save_is_refused_with_format_error(tmp_path: Path) -> None:
+    import json
+    import random
+    import shutil
+
+    src = mace.tune(Gaussian(2), Target(), progress=False, **KW).save(tmp_path / "src")
+    rng = random.Random(0)
+    meta = json.loads((src / "result.json").read_text())
+    cases: list[Any] = []
+    for name in ("state.pt", "history.npz", "result.json"):
+        size = (src / name).stat().st_size
+        cases.append(lambda d, f=name: (d / f).unlink())
+        for k in (0, 1, 100):
+            cases.append(lambda d, f=name, k=k: (d / f).write_bytes((d / f).read_bytes()[:k]))
+        for _ in range(40):
+            pos, bit = rng.randrange(size), 1 << rng.randrange(8)
+
+            def flip(d: Path, f: str = name, pos: int = pos, bit: int = bit) -> None:
+                b = bytearray((d / f).read_bytes())
+                b[pos] ^= bit
+                (d / f).write_bytes(bytes(b))
+
+            cases.append(flip)
+    for key in meta:
+        for value in ("<drop>", None, 1, "x", []):
+
+            def edit(d: Path, key: str = key, value: Any = value) -> None:
+                m = json.loads((d / "result.json").read_text())
+                m.pop(key) if value == "<drop>" else m.__setitem__(key, value)
+                m.pop("checksum", None)  # an edit by hand: no checksum to catch it
+                (d / "result.json").write_text(json.dumps(m))
+
+            cases.append(edit)
+    refused = 0
+    for i, mutate in enumerate(cases):
+        d = tmp_path / f"case{i}"
+        shutil.copytree(src, d)
+        mutate(d)
+        model = Gaussian(2)
+        try:
+            loaded = mace.TuneResult.load(d, model)
+        except mace.FormatError as e:
+            refused += 1
+            assert str(d) in str(e) or "path:" in str(e)
+            assert torch.equal(model.mean, torch.zeros(2))  # untouched
+        except InputError:
+            refused += 1
+        else:  # only an edit that keeps the content valid loads, e.g. a dropped option
+            assert torch.equal(loaded.model.mean, mace.TuneResult.load(src, Gaussian(2)).model.mean)
+    assert refused >= len(cases) - 40, (refused, len(cases))
+
+
+def test_a_damaged_training_checkpoint_is_refused(tmp_path: Path) -> None:
+    from mace import _saves, _trainloop
+
+    path = tmp_path / "checkpoint.pt"
+    state = {"iteration": 3, "model": {"w": torch.arange(64.0)}, "history": [{"loss": 1.0}]}
+    _trainloop.save_atomically(path, state)
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]
+    loaded = _saves.load_checked(path)
+    assert torch.equal(loaded["model"]["w"], state["model"]["w"])
+    raw = bytearray(path.read_bytes())
+    at = raw.find(torch.arange(64.0).numpy().tobytes()[8:16])  # inside the tensor's bytes
+    assert at > 0
+    raw[at] ^= 0x40
+    path.write_bytes(bytes(raw))
+    with pytest.raises(mace.FormatError, match="checkpoint.pt: checksum mismatch"):
+        _saves.load_checked(path)
+    path.write_bytes(bytes(raw[:200]))
+    with pytest.raises(mace.FormatError, match="checkpoint.pt: not a readable torch file"):
+        _saves.load_checked(path)

@@ -102,6 +102,98 @@ def verify_files(root: Path, files: dict[str, str]) -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# Content digests, and torch files that carry one
+# --------------------------------------------------------------------------------------------
+
+
+def content_digest(obj: Any) -> str:
+    """A SHA-256 of an object's content: tensors and arrays by their bytes, containers,
+    dataclasses and plain objects by their fields (cycles cut), everything else by repr."""
+    h = hashlib.sha256()
+    seen: set[int] = set()
+
+    def walk(x: Any, depth: int) -> None:
+        if x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
+            h.update(repr((type(x).__name__, x)).encode())
+            return
+        if isinstance(x, Tensor):
+            t = x.detach().cpu()
+            if t.layout != torch.strided:
+                t = t.to_dense()
+            t = t.contiguous()
+            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+            return
+        if isinstance(x, np.ndarray):
+            h.update(f"A{x.dtype.str}{x.shape}".encode())
+            h.update(np.ascontiguousarray(x).tobytes() if x.dtype != object else repr(x).encode())
+            return
+        if id(x) in seen or depth > 32:
+            h.update(b"<seen>")
+            return
+        seen.add(id(x))
+        h.update(f"{type(x).__module__}.{type(x).__qualname__}".encode())
+        if isinstance(x, dict):
+            for k in sorted(x, key=repr):
+                h.update(repr(k).encode())
+                walk(x[k], depth + 1)
+        elif isinstance(x, (list, tuple)):
+            h.update(str(len(x)).encode())
+            for e in x:
+                walk(e, depth + 1)
+        elif isinstance(x, (set, frozenset)):
+            for r in sorted(repr(e) for e in x):
+                h.update(r.encode())
+        elif isinstance(x, torch.nn.Module):
+            walk(dict(x.state_dict()), depth + 1)
+            walk({k: e for k, e in vars(x).items() if not k.startswith("_")}, depth + 1)
+        elif dataclasses.is_dataclass(x) and not isinstance(x, type):
+            walk({f.name: getattr(x, f.name) for f in dataclasses.fields(x)}, depth + 1)
+        elif hasattr(x, "__dict__") and not callable(x):
+            walk(dict(vars(x)), depth + 1)
+        else:
+            h.update(repr(x).encode())
+
+    walk(obj, 0)
+    return h.hexdigest()
+
+
+def save_checked(path: Path, state: dict[str, Any]) -> None:
+    """``torch.save`` of ``state`` plus the :func:`content_digest` of it as ``"checksum"``,
+    to a temporary file renamed into place (a crash never leaves half a file)."""
+    payload = {**state, "checksum": content_digest(state)}
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        torch.save(payload, tmp)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def load_checked(path: Path, map_location: Any = "cpu") -> dict[str, Any]:
+    """A dict written by :func:`save_checked` (or by ``torch.save`` without a checksum, as
+    older files are), verified; :class:`FormatError` naming ``path`` when it is missing,
+    not a torch file, not a dict, or its content differs from its checksum."""
+    if not path.is_file():
+        raise FormatError(f"{path}: missing", path=str(path))
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any failure to read means a damaged file
+        raise FormatError(f"{path}: not a readable torch file ({type(e).__name__}: {e})",
+                          path=str(path)) from e  # fmt: skip
+    if not isinstance(payload, dict):
+        raise FormatError(f"{path}: expected a dict, got {type(payload).__name__}", path=str(path))
+    checksum = payload.pop("checksum", None)
+    if checksum is not None and checksum != content_digest(payload):
+        raise FormatError(
+            f"{path}: checksum mismatch: the file is damaged or comes from elsewhere",
+            path=str(path),
+        )
+    return payload
+
+
+# --------------------------------------------------------------------------------------------
 # Samples: tensors or dataclasses of tensors (mace.models.LatentSamples)
 # --------------------------------------------------------------------------------------------
 
@@ -318,9 +410,63 @@ def save_result(result: Any, path: str | os.PathLike[str], base: Any = None) -> 
             "restarts": result.restarts,
             "files": {name: sha256(tmp / name) for name in (STATE_FILE, HISTORY_FILE)},
         }
+        meta["checksum"] = meta_checksum(meta)
         (tmp / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
 
     return write_dir(Path(path), META_FILE, write)
+
+
+def meta_checksum(meta: dict[str, Any]) -> str:
+    """The SHA-256 of ``meta``'s content (without its own ``checksum``), canonical JSON: a
+    flipped byte in ``result.json`` that still parses changes it; whitespace does not."""
+    body = {k: x for k, x in meta.items() if k != "checksum"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+#: The keys of ``result.json`` that :func:`load_result` reads, with their JSON types
+#: (required, then optional: saves of older versions lack some).
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "method": (str,),
+    "config": (dict,),
+    "interrupted": (bool,),
+    "stopped_early": (bool,),
+    "timings": (dict,),
+    "model_state": (str,),
+}
+_OPTIONAL_META_TYPES: dict[str, tuple[type, ...]] = {
+    "model_state_partial": (bool,),
+    "best_keep": (int,),
+    "best_samples_saved": (bool,),
+    "best_samples_kind": (str, type(None)),
+    "best_samples_type": (str, type(None)),
+    "subset": (dict, type(None)),
+    "restarts": (list, type(None)),
+    "files": (dict,),
+    "checksum": (str,),
+}
+
+
+def _check_meta(meta: dict[str, Any], file: Path) -> None:
+    def bad(key: str, what: str) -> FormatError:
+        return FormatError(f"{file}: {key}: expected {what}, got {meta.get(key)!r}", path=str(file))
+
+    def fits(x: Any, types: tuple[type, ...]) -> bool:
+        return isinstance(x, types) and (bool in types or not isinstance(x, bool))
+
+    if "checksum" in meta and meta["checksum"] != meta_checksum(meta):
+        raise FormatError(
+            f"{file}: checksum mismatch: the file is damaged or was edited", path=str(file)
+        )
+    for key in _META_TYPES:
+        if key not in meta:
+            raise FormatError(f"{file}: {key}: missing", path=str(file))
+    for key, types in (_META_TYPES | _OPTIONAL_META_TYPES).items():
+        if key in meta and not fits(meta[key], types):
+            raise bad(key, " or ".join(t.__name__ for t in types))
+    if not all(fits(x, (int, float)) for x in meta["timings"].values()):
+        raise bad("timings", "numbers")
+    if meta["model_state"] not in ("state_dict", "tunable_parameters"):
+        raise bad("model_state", "'state_dict' or 'tunable_parameters'")
 
 
 def _read_meta(root: Path) -> dict[str, Any]:
@@ -339,6 +485,7 @@ def _read_meta(root: Path) -> dict[str, Any]:
             f"path: {str(root)!r} has format_version {version!r}; this mace reads {FORMAT_VERSION}",
             path=str(meta_file),
         )
+    _check_meta(meta, meta_file)
     return meta
 
 

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from mace.errors import InputError
+from mace.errors import FormatError, InputError
 
 
 def prepare_run(threads: int | None, out_dir: str | Path | None) -> tuple[Path | None, Path | None]:
@@ -31,10 +31,11 @@ def prepare_run(threads: int | None, out_dir: str | Path | None) -> tuple[Path |
 
 
 def save_atomically(path: Path, state: dict[str, Any]) -> None:
-    """``torch.save`` to a temporary file, then rename (a crash never leaves half a file)."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
+    """``torch.save`` with a checksum to a temporary file, then rename (a crash never leaves
+    half a file; :meth:`RunState.resume` detects a damaged one)."""
+    from mace._saves import save_checked
+
+    save_checked(path, state)
 
 
 class RunState:
@@ -69,16 +70,26 @@ class RunState:
         settings (``defaults`` stand in for fields older checkpoints lack)."""
         if self.path is None or not self.path.exists():
             return
-        state = torch.load(self.path, map_location="cpu", weights_only=True)
-        saved = state["config"]
-        diff = [k for k in fields if saved.get(k, defaults.get(k)) != self.config[k]]
-        if diff:
-            raise InputError(f"cannot resume {self.path}: settings differ in {diff}")
-        self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
-        self.history = list(state["history"])
-        self.start, self.elapsed = int(state["iteration"]), float(state["elapsed_s"])
+        from mace._saves import load_checked
+
+        state = load_checked(self.path)
+        try:
+            saved = dict(state["config"])
+            diff = [k for k in fields if saved.get(k, defaults.get(k)) != self.config[k]]
+            if diff:
+                raise InputError(f"cannot resume {self.path}: settings differ in {diff}")
+            self.model.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.generator.set_state(state["generator"])
+            self.history = list(state["history"])
+            self.start, self.elapsed = int(state["iteration"]), float(state["elapsed_s"])
+        except InputError:
+            raise
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise FormatError(
+                f"{self.path}: not a checkpoint of this run ({type(e).__name__}: {e})",
+                path=str(self.path),
+            ) from e
         say(f"resumed from {self.path} at iteration {self.start}")
 
     def checkpoint(self, iteration: int) -> None:

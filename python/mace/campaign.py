@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -22,8 +21,6 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
 from torch import Tensor
 
 from mace import _saves
@@ -183,58 +180,6 @@ def run_restarts(
 # --------------------------------------------------------------------------------------------
 
 
-def _digest(obj: Any) -> str:
-    """A SHA-256 of an object's content: tensors and arrays by their bytes, containers,
-    dataclasses and plain objects by their fields (cycles cut), everything else by repr."""
-    h = hashlib.sha256()
-    seen: set[int] = set()
-
-    def walk(x: Any, depth: int) -> None:
-        if x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
-            h.update(repr((type(x).__name__, x)).encode())
-            return
-        if isinstance(x, Tensor):
-            t = x.detach().cpu()
-            if t.layout != torch.strided:
-                t = t.to_dense()
-            t = t.contiguous()
-            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
-            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
-            return
-        if isinstance(x, np.ndarray):
-            h.update(f"A{x.dtype.str}{x.shape}".encode())
-            h.update(np.ascontiguousarray(x).tobytes() if x.dtype != object else repr(x).encode())
-            return
-        if id(x) in seen or depth > 32:
-            h.update(b"<seen>")
-            return
-        seen.add(id(x))
-        h.update(f"{type(x).__module__}.{type(x).__qualname__}".encode())
-        if isinstance(x, dict):
-            for k in sorted(x, key=repr):
-                h.update(repr(k).encode())
-                walk(x[k], depth + 1)
-        elif isinstance(x, (list, tuple)):
-            h.update(str(len(x)).encode())
-            for e in x:
-                walk(e, depth + 1)
-        elif isinstance(x, (set, frozenset)):
-            for r in sorted(repr(e) for e in x):
-                h.update(r.encode())
-        elif isinstance(x, torch.nn.Module):
-            walk(dict(x.state_dict()), depth + 1)
-            walk({k: e for k, e in vars(x).items() if not k.startswith("_")}, depth + 1)
-        elif dataclasses.is_dataclass(x) and not isinstance(x, type):
-            walk({f.name: getattr(x, f.name) for f in dataclasses.fields(x)}, depth + 1)
-        elif hasattr(x, "__dict__") and not callable(x):
-            walk(dict(vars(x)), depth + 1)
-        else:
-            h.update(repr(x).encode())
-
-    walk(obj, 0)
-    return h.hexdigest()
-
-
 def _jsonable(x: Any) -> Any:
     if isinstance(x, dict):
         return {str(k): _jsonable(e) for k, e in x.items()}
@@ -267,10 +212,10 @@ class _Checkpoint:
             "restarts": restarts,
             "arguments": _jsonable(public),
             "digests": {
-                "tune arguments": _digest(public),
-                "prior": _digest(_saves.model_state(model)[1])
+                "tune arguments": _saves.content_digest(public),
+                "prior": _saves.content_digest(_saves.model_state(model)[1])
                 + f":{type(model).__module__}.{type(model).__qualname__}",
-                "tasks": [_digest(t) for t in tasks],
+                "tasks": [_saves.content_digest(t) for t in tasks],
             },
         }
         self._open()
