@@ -47,21 +47,22 @@ def _is_tensor(x: Any) -> bool:
 def float_array(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.ndarray, Origin]:
     """``x`` as a C-contiguous float32/float64 numpy array (one conversion at most).
 
-    float32 and float64 are kept (or cast to ``dtype`` when given); other real dtypes
-    (float16, bfloat16, integers) become float32. bool, complex and non-numeric data raise
+    float32 and float64 are kept, in native byte order (or cast to ``dtype`` when given);
+    float16, bfloat16 and 8/16-bit integers become float32, 32/64-bit integers float64, so
+    nothing is narrowed into a wrong answer. Sparse tensors are made dense and negative-bit
+    views resolved; bool, complex, non-numeric data and meta or nested tensors raise
     :class:`~mace.InputError` naming ``arg``.
     """
     if _is_tensor(x):
         import torch
 
         origin = Origin(torch=True, device=x.device)
-        t = x.detach()
+        t = _plain_tensor(x, arg)
         if t.dtype in (torch.bool, torch.complex64, torch.complex128) or t.is_complex():
             raise _validate.fail_dtype(arg, "a real-valued float tensor", t.dtype)
         if t.dtype not in (torch.float32, torch.float64):
-            t = t.to(torch.float32)
-        if t.device.type != "cpu":
-            t = t.cpu()
+            exact64 = t.dtype in (torch.int32, torch.int64, torch.uint32, torch.uint64)
+            t = t.to(torch.float64 if exact64 else torch.float32)
         arr = t.numpy()
     else:
         origin = Origin(torch=False)
@@ -75,14 +76,42 @@ def float_array(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.nda
     kind = arr.dtype.kind
     if kind not in "fiu":
         raise _validate.fail_dtype(arg, "a real-valued numeric array", arr.dtype)
-    want = dtype if dtype is not None else (arr.dtype if arr.dtype in _FLOATS else np.float32)
+    want = dtype if dtype is not None else _float_for(arr.dtype)
     return np.ascontiguousarray(arr, dtype=want), origin
+
+
+def _float_for(dtype: np.dtype) -> np.dtype:
+    """The float dtype an input of ``dtype`` is computed in, never narrowing: float32 and
+    float64 in either byte order stay (in native order), float16 and small integers become
+    float32, 32- and 64-bit integers float64 (exact up to 2**53)."""
+    if dtype.kind == "f" and dtype.itemsize >= 8:
+        return np.dtype(np.float64)
+    if dtype.kind in "iu" and dtype.itemsize >= 4:
+        return np.dtype(np.float64)
+    return np.dtype(np.float32)
+
+
+def _plain_tensor(x: Any, arg: str) -> Any:
+    """A detached, dense, strided CPU tensor with its negative/conjugate bits resolved (what
+    ``.numpy()`` accepts); meta and nested tensors, which hold no plain data, are refused."""
+    import torch
+
+    if x.is_meta or x.device.type == "meta":
+        raise _validate.fail(arg, "a tensor with data (not on the meta device)", "a meta tensor")
+    if x.is_nested:
+        raise _validate.fail(arg, "a regular tensor", "a nested tensor")
+    t = x.detach()
+    if t.layout != torch.strided:
+        t = t.to_dense()
+    if t.device.type != "cpu":
+        t = t.cpu()
+    return t.resolve_conj().resolve_neg()
 
 
 def bool_array(x: Any, arg: str) -> np.ndarray:
     """``x`` as a C-contiguous numpy bool array; other dtypes raise InputError."""
     if _is_tensor(x):
-        x = x.detach().cpu().numpy()
+        x = _plain_tensor(x, arg).numpy()
     arr = np.asarray(x)
     if arr.dtype != np.bool_:
         raise _validate.fail_dtype(arg, "a bool array", arr.dtype)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import sys
 from collections.abc import Iterable
 from typing import Any
 
@@ -155,9 +156,13 @@ def seed(name: str, value: Any) -> int:
 
 def vector(name: str, value: Any, size: int = 3) -> np.ndarray:
     """``value`` as a finite float64 array of shape ``(size,)`` (a point, a direction)."""
+    if "torch" in sys.modules and isinstance(value, sys.modules["torch"].Tensor):
+        from mace._arrays import _plain_tensor
+
+        value = _plain_tensor(value, name).double().numpy()
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise fail(name, f"{size} finite numbers", value) from None
     if arr.shape != (size,) or not np.all(np.isfinite(arr)):
         raise fail(name, f"{size} finite numbers", value)

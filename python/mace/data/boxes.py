@@ -253,7 +253,14 @@ def random_cut(
     proj = np.sort(pts @ normal)
     offset = 0.5 * (proj[n_pts - m - 1] + proj[n_pts - m])
     plane = Plane(normal=normal, offset=offset)
-    return plane.cut(cloud), plane
+    keep = plane.signed_distance(pts) > 0  # in float64, whatever the cloud's dtype
+    if not 0 < int(keep.sum()) < n_pts:
+        raise _validate.fail(
+            "cloud", "points that a plane can separate (not all coinciding)", f"{n_pts} points"
+        )
+    if isinstance(cloud, torch.Tensor):
+        return cloud[torch.from_numpy(keep).to(cloud.device)], plane
+    return np.asarray(cloud)[keep], plane
 
 
 __all__ = [

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from mace import _validate
+from mace._arrays import _plain_tensor
 from mace.collision import ArmCheck, ArmChecker, Box
 from mace.robots import BASE_POSITION, Panda, UrdfRobot
 
@@ -65,7 +66,7 @@ class ReachTask:
     def check(self, x: Any) -> ArmCheck:
         """The checker's detailed result for configurations ``x`` ``(n, dof)`` (numpy)."""
         if isinstance(x, torch.Tensor):
-            q: Any = x.detach().cpu()
+            q: Any = _plain_tensor(x, "x")
             if q.dtype not in (torch.float32, torch.float64):  # bfloat16 has no numpy dtype
                 q = q.to(torch.float64)
             q = q.numpy()
