@@ -10,7 +10,10 @@
 //! masked-in points has no k neighbours to give and gets `+inf`.
 
 use crate::error::{InputError, Result};
-use crate::knn::{check_finite, check_k, par_pass_sum, CloudShape, Layout, Search};
+use crate::knn::{
+    check_finite, check_k, max_abs, mul_pow2, par_pass_sum, rescale_exponent, scaled, CloudShape,
+    Layout, Search,
+};
 use crate::real::Real;
 use rayon::prelude::*;
 
@@ -78,21 +81,44 @@ pub fn chamfer_k<T: Real>(
         ..Search::default()
     };
     let (n, m) = (shape.points, target_points);
-    let shared = (!target_batched).then(|| Layout::new(target, None));
+    let shared = (!target_batched).then(|| (Layout::new(target, None), max_abs(target, None)));
     let out = (0..shape.batch)
         .into_par_iter()
         .map(|b| {
             let cloud = &samples[b * n * 3..(b + 1) * n * 3];
             let cmask = mask.map(|mk| &mk[b * n..(b + 1) * n]);
+            let own_target = if target_batched {
+                &target[b * m * 3..(b + 1) * m * 3]
+            } else {
+                target
+            };
+            let t_max = match &shared {
+                Some((_, mx)) => *mx,
+                None => max_abs(own_target, None),
+            };
+            // Clouds whose squared distances would overflow (or underflow) T are scored
+            // scaled by a power of two 2^-e, and the sum scaled back by 2^2e in f64.
+            if let Some(e) = rescale_exponent::<T>(t_max.max(max_abs(cloud, cmask))) {
+                let sample = Layout::new(&scaled(cloud, e), cmask);
+                if sample.len() < k {
+                    return f64::INFINITY;
+                }
+                let t = Layout::new(&scaled(own_target, e), None);
+                let mut total = par_pass_sum(search, &t, &sample, k);
+                if !opts.one_sided {
+                    total += par_pass_sum(search, &sample, &t, k);
+                }
+                return mul_pow2(total / k as f64, 2 * e);
+            }
             let sample = Layout::new(cloud, cmask);
             if sample.len() < k {
                 return f64::INFINITY;
             }
             let own;
             let t = match &shared {
-                Some(l) => l,
+                Some((l, _)) => l,
                 None => {
-                    own = Layout::new(&target[b * m * 3..(b + 1) * m * 3], None);
+                    own = Layout::new(own_target, None);
                     &own
                 }
             };
@@ -167,6 +193,32 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_squared_distance_that_overflows_does_not_make_the_average_inf() {
+        // the target point's 5 neighbours: four at 0, one at 2e19 (squared: 4e38 > f32::MAX)
+        let mut s = [0.0f32; 15];
+        s[12] = 2e19;
+        let o = opts(5, true);
+        let got = chamfer_k(&s, CloudShape::new(1, 5), &[0.0f32; 3], 1, false, None, o).unwrap();
+        assert!((got[0] - 8e37).abs() <= 1e-6 * 8e37, "{got:?}");
+        // and the same in f64 (1.5e154² overflows), with a mask
+        let mut s = [0.0f64; 18];
+        s[12] = 1.5e154;
+        s[15] = 1e300; // masked out
+        let mask = [true, true, true, true, true, false];
+        let got = chamfer_k(
+            &s,
+            CloudShape::new(1, 6),
+            &[0.0; 3],
+            1,
+            false,
+            Some(&mask),
+            o,
+        )
+        .unwrap();
+        assert!((got[0] - 4.5e307).abs() <= 1e-9 * 4.5e307, "{got:?}");
     }
 
     #[test]

@@ -378,9 +378,18 @@ fn basis(d: &[f64; 3]) -> ([f64; 3], [f64; 3]) {
 }
 
 /// A triangle mesh ready for finger contacts (parry's `TriMesh` with its BVH, in f32).
+///
+/// The mesh is stored centred on its bounding box and scaled by a power of two to unit
+/// size: `stored = (vertex − center) / scale`. Rays are cast in those coordinates, so that
+/// float32 resolves the mesh to the same relative precision at every scale and at every
+/// distance from the origin; hit points and depths are mapped back in f64.
 pub struct ContactMesh {
     mesh: TriMesh,
-    /// Largest distance of a vertex from the origin.
+    /// Centre of the bounding box of the vertices (f64, original coordinates).
+    center: [f64; 3],
+    /// A power of two: stored coordinates are `(vertex − center) / scale`, within [−1, 1].
+    scale: f64,
+    /// Largest distance of a stored vertex from the stored origin (≤ √3).
     extent: f64,
 }
 
@@ -417,11 +426,29 @@ impl ContactMesh {
                 ),
             ));
         }
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for v in vertices.chunks_exact(3) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(v[a].to_f64());
+                hi[a] = hi[a].max(v[a].to_f64());
+            }
+        }
+        // halves first: lo + hi may overflow
+        let center: [f64; 3] = std::array::from_fn(|a| 0.5 * lo[a] + 0.5 * hi[a]);
+        let half = (0..3)
+            .map(|a| 0.5 * hi[a] - 0.5 * lo[a])
+            .fold(0.0f64, f64::max);
+        let scale = if half > 0.0 {
+            2f64.powi((half.log2().ceil() as i32).clamp(-1022, 1023))
+        } else {
+            1.0
+        };
         let mut extent = 0.0f64;
         let pts: Vec<Point3<f32>> = vertices
             .chunks_exact(3)
             .map(|v| {
-                let p = [v[0].to_f64(), v[1].to_f64(), v[2].to_f64()];
+                let p: [f64; 3] = std::array::from_fn(|a| (v[a].to_f64() - center[a]) / scale);
                 extent = extent.max((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt());
                 Point3::new(p[0] as f32, p[1] as f32, p[2] as f32)
             })
@@ -429,13 +456,18 @@ impl ContactMesh {
         if pts.iter().any(|p| p.iter().any(|v| !v.is_finite())) {
             return Err(InputError::new(
                 "vertices",
-                "coordinates overflow float32, which the mesh is stored in",
+                "coordinates span a range too large to represent (differences overflow)",
             ));
         }
         let idx: Vec<[u32; 3]> = faces.chunks_exact(3).map(|f| [f[0], f[1], f[2]]).collect();
         let mesh = TriMesh::new(pts, idx)
             .map_err(|e| InputError::new("faces", format!("not a valid triangle mesh: {e:?}")))?;
-        Ok(ContactMesh { mesh, extent })
+        Ok(ContactMesh {
+            mesh,
+            center,
+            scale,
+            extent,
+        })
     }
 
     /// Number of triangles.
@@ -451,6 +483,11 @@ impl ContactMesh {
 /// Contacts of disc fingers with one mesh, as f64: `(fingers,)` rows ([`Contacts`] with
 /// `batch = 1`; `index` holds the index of the ray that made the contact, see
 /// [`disc_offsets`]).
+///
+/// Every ray is cast in the mesh's stored (centred, unit-size) coordinates: a ray whose
+/// line passes outside the mesh's bounding sphere cannot hit and is skipped; the others
+/// start just outside the sphere, so float32 only has to resolve distances of the mesh's own
+/// size, whatever the radius and the distance of the mesh from the origin.
 pub fn mesh_contacts(
     mesh: &ContactMesh,
     directions: &[f64],
@@ -460,26 +497,41 @@ pub fn mesh_contacts(
     let dirs = unit_directions(directions)?;
     let radius = check_radius(radius)?;
     let offsets = disc_offsets(rays)?;
-    // Rays start this far back along −d: outside the mesh's bounding sphere for every ray.
-    let back = mesh.extent + radius + 1.0;
+    let (c, s) = (mesh.center, mesh.scale);
+    // stored coordinates of the rays' lines lie within `reach` of the stored origin when
+    // they can touch the mesh; they start `back` before the stored origin
+    let reach = mesh.extent * (1.0 + 1e-6) + 1e-6;
+    let back = mesh.extent * 1.0625 + 0.0625;
     let rows: Vec<Option<(u32, [f64; 3], f64)>> = dirs
         .par_iter()
         .map(|d| {
             let (u, v) = basis(d);
             let dir = Vector3::new(d[0] as f32, d[1] as f32, d[2] as f32);
+            let along = c[0] * d[0] + c[1] * d[1] + c[2] * d[2];
+            let c_perp: [f64; 3] = std::array::from_fn(|a| c[a] - along * d[a]);
             let mut best: Option<(u32, [f64; 3], f64)> = None;
             for (k, o) in offsets.iter().enumerate() {
-                let c: [f64; 3] =
-                    std::array::from_fn(|a| radius * (o[0] * u[a] + o[1] * v[a]) - back * d[a]);
-                let ray = Ray::new(Point3::new(c[0] as f32, c[1] as f32, c[2] as f32), dir);
+                // the ray's line is {p + t·d}, p = radius·(o₀u + o₁v) across d; its point
+                // closest to the mesh's centre, relative to it, in stored coordinates
+                let q: [f64; 3] =
+                    std::array::from_fn(|a| (radius * (o[0] * u[a] + o[1] * v[a]) - c_perp[a]) / s);
+                let dist = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+                if dist.is_nan() || dist > reach {
+                    continue; // beyond the bounding sphere (or not representable)
+                }
+                let start: [f64; 3] = std::array::from_fn(|a| q[a] - back * d[a]);
+                let origin = Point3::new(start[0] as f32, start[1] as f32, start[2] as f32);
+                let ray = Ray::new(origin, dir);
                 let Some(toi) = mesh.mesh.cast_local_ray(&ray, (2.0 * back) as f32, false) else {
                     continue;
                 };
-                let hit = ray.point_at(toi);
-                let p = [hit.x as f64, hit.y as f64, hit.z as f64];
-                let depth = p[0] * d[0] + p[1] * d[1] + p[2] * d[2];
+                // the hit in f64, from the ray as parry cast it, back in original coordinates
+                let t = toi as f64;
+                let hit: [f64; 3] =
+                    std::array::from_fn(|a| c[a] + s * (origin[a] as f64 + t * dir[a] as f64));
+                let depth = hit[0] * d[0] + hit[1] * d[1] + hit[2] * d[2];
                 if best.is_none_or(|b| depth < b.2) {
-                    best = Some((k as u32, p, depth));
+                    best = Some((k as u32, hit, depth));
                 }
             }
             best
@@ -684,6 +736,35 @@ mod tests {
         let c = mesh_contacts(&far, &[1.0, 0.0, 0.0], 0.1, 19).unwrap();
         assert_eq!(c.index, vec![None]);
         assert!(c.depth[0].is_nan());
+    }
+
+    #[test]
+    fn mesh_contacts_keep_their_precision_at_every_scale_offset_and_radius() {
+        for scale in [1e-12, 1e-6, 1.0, 1e9] {
+            let (v, f) = cube(0.5 * scale, [0.0; 3]);
+            let m = ContactMesh::new(&v, &f).unwrap();
+            let c = mesh_contacts(&m, &[1.0, 0.0, 0.0, 0.0, 0.0, -1.0], 0.1 * scale, 61).unwrap();
+            for d in &c.depth {
+                // was 3% off at 1e-6 (rays started in float32 one unit away), 0 below
+                assert!(
+                    (d + 0.5 * scale).abs() <= 1e-6 * scale,
+                    "{scale}: {:?}",
+                    c.depth
+                );
+            }
+        }
+        // a small cube far away on the finger's axis
+        let (v, f) = cube(5e-4, [1e3, 0.0, 0.0]);
+        let m = ContactMesh::new(&v, &f).unwrap();
+        let c = mesh_contacts(&m, &[1.0, 0.0, 0.0], 1e-4, 19).unwrap();
+        assert!((c.depth[0] - (1e3 - 5e-4)).abs() < 1e-8, "{:?}", c.depth);
+        // huge radii: the centre ray still hits (was depth 0 at 1e7, a miss at 1e39)
+        let (v, f) = cube(0.5, [0.0; 3]);
+        let m = ContactMesh::new(&v, &f).unwrap();
+        for r in [1e7, 1e39, f64::MAX] {
+            let c = mesh_contacts(&m, &[1.0, 0.0, 0.0], r, 61).unwrap();
+            assert!((c.depth[0] + 0.5).abs() < 1e-6, "{r}: {:?}", c.depth);
+        }
     }
 
     #[test]

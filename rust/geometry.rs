@@ -8,6 +8,7 @@
 //! false negatives, dimforge/parry#70; distances are what we compare against.)
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
 
 /// A capsule: the points within `radius` of the segment `a`–`b`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -256,21 +257,11 @@ fn fit_capsule_with(
     if points.is_empty() || points.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
         return None;
     }
-    let n = points.len() as f64;
-    let centroid = points.iter().fold(Vector3::zeros(), |s, p| s + p) / n;
-    let mut cov = Matrix3::zeros();
-    for p in points {
-        let d = p - centroid;
-        cov += d * d.transpose();
-    }
-    let eig = cov.symmetric_eigen();
+    let (centroid, axes, _) = principal_spans(points);
     let mut best: Option<(f64, Capsule)> = None;
     // Start from the principal axes, largest spread first; keep the best result.
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
-    for &k in order.iter().take(starts.clamp(1, 3)) {
-        let axis = eig.eigenvectors.column(k).into_owned();
-        let frame = Frame::new(axis);
+    for axis in axes.iter().take(starts.clamp(1, 3)) {
+        let frame = Frame::new(*axis);
         let r0 = points
             .iter()
             .map(|p| frame.perp(&(p - centroid)).norm())
@@ -298,64 +289,96 @@ fn fit_capsule_with(
 /// Capsules, `pieces` of them, whose union holds the convex hull of `points` (the shape
 /// PyBullet collides), grown by `pad`.
 ///
-/// The hull (parry3d's, in f32; `pad` absorbs the rounding with 1e-6 m to spare) is cut
+/// The hull (parry3d's quickhull, run in f32 on the points centred and scaled to unit size,
+/// its vertices mapped back to the exact input points; `pad` gets 1e-6 m to spare) is cut
 /// into `pieces` slabs across the axis of its single best capsule, at the cut positions
 /// that minimise the total volume (a search over a grid of positions). Each slab's part of
 /// the hull is the convex hull of the hull vertices inside the slab and the points where
 /// hull edges cross the slab's planes, so a capsule holding those points holds that part:
 /// the union covers the whole hull. `pieces = 1` is the plain [`fit_capsule`] of the hull.
+///
+/// Flat, collinear and coincident sets ([`flat_hull`]) never reach parry (whose quickhull
+/// fails or panics on them): their hull is the exact polygon (segment, point) of their
+/// projection onto their plane (line), and their thickness is added to every radius. Every
+/// search is bounded (Nelder–Mead evaluations, a fixed grid of cuts), and the quick fits of
+/// the cut search get fewer evaluations above 300 hull vertices, so a fit of 1,000 points
+/// takes well under a second whatever their arrangement. Finally the radii are grown, if
+/// rounding requires, until the capsules hold every input point.
 pub fn fit_capsules(points: &[Vector3<f64>], pieces: usize, pad: f64) -> Option<Vec<Capsule>> {
     if points.is_empty() || pieces == 0 || points.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
         return None;
     }
-    let pts32: Vec<parry3d::math::Point<f32>> = points
-        .iter()
-        .map(|p| parry3d::math::Point::new(p.x as f32, p.y as f32, p.z as f32))
-        .collect();
-    let (hv, tris) = if points.len() >= 4 {
-        parry3d::transformation::convex_hull(&pts32)
+    // The hull as vertices and edges: parry's (float32) for solid sets; for flat,
+    // collinear or coincident ones (on which parry's quickhull fails or panics), the exact
+    // hull of their projection onto their plane or line, with `thick` (their largest
+    // distance from it) added to every radius, so the capsules still hold every point.
+    let flat = if points.len() >= 4 {
+        flat_hull(points)
     } else {
-        (pts32.clone(), Vec::new())
+        None
     };
-    let (verts, edges): (Vec<Vector3<f64>>, Vec<(usize, usize)>) = if hv.len() >= 4 {
-        let v = hv
-            .iter()
-            .map(|p| Vector3::new(p.x as f64, p.y as f64, p.z as f64))
-            .collect();
-        let mut e: Vec<(usize, usize)> = tris
-            .iter()
-            .flat_map(|t| {
-                let t = [t[0] as usize, t[1] as usize, t[2] as usize];
-                [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]
-            })
-            .map(|(a, b)| (a.min(b), a.max(b)))
-            .collect();
-        e.sort_unstable();
-        e.dedup();
-        (v, e)
-    } else {
-        // degenerate (flat or tiny) point sets: every pair is an edge
-        let n = points.len();
-        let e = (0..n)
-            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-            .collect();
-        (points.to_vec(), e)
+    let solid = match flat {
+        Some(_) => None,
+        None if points.len() >= 4 => hull_f32(points).filter(|(hv, _)| hv.len() >= 4),
+        None => None,
     };
-    let pad = pad + 1e-6;
+    let (verts, edges, thick): (Vec<Vector3<f64>>, Vec<(usize, usize)>, f64) =
+        if let Some((hv, tris)) = solid {
+            // the hull's vertices are input points: keep their exact float64 values
+            let v = hv.iter().map(|&i| points[i]).collect();
+            let mut e: Vec<(usize, usize)> = tris
+                .iter()
+                .flat_map(|t| {
+                    let t = [t[0] as usize, t[1] as usize, t[2] as usize];
+                    [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]
+                })
+                .map(|(a, b)| (a.min(b), a.max(b)))
+                .collect();
+            e.sort_unstable();
+            e.dedup();
+            (v, e, 0.0)
+        } else if points.len() < 4 {
+            // one to three points: every pair is an edge
+            let n = points.len();
+            let e = (0..n)
+                .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+                .collect();
+            (points.to_vec(), e, 0.0)
+        } else {
+            let f = flat.unwrap_or_else(|| flat_hull_forced(points));
+            let n = f.proj.len();
+            // the polygon's sides (or the segment, or nothing for one point)
+            let e = match n {
+                1 => vec![],
+                2 => vec![(0, 1)],
+                _ => (0..n)
+                    .map(|i| (i.min((i + 1) % n), i.max((i + 1) % n)))
+                    .collect(),
+            };
+            (f.proj, e, f.thick)
+        };
+    let pad = pad + 1e-6 + thick * (1.0 + 1e-9);
     let whole = fit_capsule(&verts, 0.0)?;
     if pieces == 1 {
         let mut c = whole;
         c.radius += pad;
-        return Some(vec![c]);
+        return Some(cover_points(vec![c], points));
     }
     let axis = whole.b - whole.a;
-    let axis = if axis.norm() > 1e-9 {
+    // a capsule that is (relative to the set's size, or absolutely) a sphere has no axis to
+    // cut across
+    let size = verts
+        .iter()
+        .map(|v| (v - verts[0]).norm())
+        .fold(0.0, f64::max);
+    let axis = if axis.norm() > 1e-9 * size.min(1.0) {
         axis.normalize()
     } else {
-        return Some(vec![Capsule {
+        let c = Capsule {
             radius: whole.radius + pad,
             ..whole
-        }]);
+        };
+        return Some(cover_points(vec![c], points));
     };
     let t: Vec<f64> = verts.iter().map(|v| v.dot(&axis)).collect();
     let (t0, t1) = t
@@ -363,6 +386,14 @@ pub fn fit_capsules(points: &[Vector3<f64>], pieces: usize, pad: f64) -> Option<
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
             (lo.min(x), hi.max(x))
         });
+    // The quick fits (of the cut search) get a budget of point evaluations: 400 Nelder–Mead
+    // evaluations each up to 300 hull vertices, fewer above (at least 100), so that the
+    // search takes about as long for any hull (its result only picks the cuts).
+    let quick_evals = if verts.len() <= 300 {
+        400
+    } else {
+        (400 * 300 / verts.len()).max(100)
+    };
     let slab = |lo: f64, hi: f64, quick: bool| -> Option<Capsule> {
         let mut p: Vec<Vector3<f64>> = verts
             .iter()
@@ -383,22 +414,26 @@ pub fn fit_capsules(points: &[Vector3<f64>], pieces: usize, pad: f64) -> Option<
             &p,
             0.0,
             if quick { 1 } else { 3 },
-            if quick { 400 } else { 3000 },
+            if quick { quick_evals } else { 3000 },
         )
     };
-    // cut positions: equal fractions refined over a grid, one cut at a time
+    // cut positions: equal fractions refined over a grid, one cut at a time. Each trial
+    // moves one cut, so only the two slabs beside it are refitted (the others are the
+    // current ones), and the trials of one cut are fitted in parallel; the trials are
+    // compared in grid order, so the result is that of trying them one after another.
     let mut cuts: Vec<f64> = (1..pieces).map(|k| k as f64 / pieces as f64).collect();
-    let total = |cuts: &[f64], quick: bool| -> Option<(f64, Vec<Capsule>)> {
-        let mut bounds = vec![t0];
-        bounds.extend(cuts.iter().map(|c| t0 + c * (t1 - t0)));
-        bounds.push(t1);
-        let mut caps = Vec::with_capacity(pieces);
-        for w in bounds.windows(2) {
-            caps.push(slab(w[0], w[1], quick)?);
-        }
-        Some((caps.iter().map(|c| c.volume()).sum(), caps))
+    let at = |c: f64| t0 + c * (t1 - t0);
+    let bounds_of = |cuts: &[f64]| -> Vec<f64> {
+        let mut b = vec![t0];
+        b.extend(cuts.iter().map(|&c| at(c)));
+        b.push(t1);
+        b
     };
-    let mut best = total(&cuts, true)?;
+    let mut vols: Vec<f64> = Vec::with_capacity(pieces);
+    for w in bounds_of(&cuts).windows(2) {
+        vols.push(slab(w[0], w[1], true)?.volume());
+    }
+    let mut best: f64 = vols.iter().sum();
     for _round in 0..2 {
         for k in 0..cuts.len() {
             let lo = if k == 0 { 0.05 } else { cuts[k - 1] + 0.05 };
@@ -407,27 +442,247 @@ pub fn fit_capsules(points: &[Vector3<f64>], pieces: usize, pad: f64) -> Option<
             } else {
                 cuts[k + 1] - 0.05
             };
-            for g in 0..=16 {
-                let mut trial = cuts.clone();
-                trial[k] = lo + (hi - lo) * g as f64 / 16.0;
-                if let Some(r) = total(&trial, true) {
-                    if r.0 < best.0 {
-                        best = r;
-                        cuts = trial;
-                    }
+            let b = bounds_of(&cuts);
+            let (below, above) = (b[k], b[k + 2]);
+            let trials: Vec<(f64, Option<(f64, f64)>)> = (0..=16usize)
+                .into_par_iter()
+                .map(|g| {
+                    let c = lo + (hi - lo) * g as f64 / 16.0;
+                    let x = at(c);
+                    let pair = slab(below, x, true)
+                        .zip(slab(x, above, true))
+                        .map(|(a, b)| (a.volume(), b.volume()));
+                    (c, pair)
+                })
+                .collect();
+            for (c, pair) in trials {
+                let Some((va, vb)) = pair else { continue };
+                let mut v = vols.clone();
+                (v[k], v[k + 1]) = (va, vb);
+                let sum: f64 = v.iter().sum();
+                if sum < best {
+                    best = sum;
+                    vols = v;
+                    cuts[k] = c;
                 }
             }
         }
     }
-    let (_, caps) = total(&cuts, false)?;
-    Some(
-        caps.into_iter()
-            .map(|mut c| {
-                c.radius += pad;
-                c
-            })
-            .collect(),
-    )
+    let mut caps = Vec::with_capacity(pieces);
+    for w in bounds_of(&cuts).windows(2) {
+        caps.push(slab(w[0], w[1], false)?);
+    }
+    for c in caps.iter_mut() {
+        c.radius += pad;
+    }
+    Some(cover_points(caps, points))
+}
+
+/// `caps` with every radius grown, if need be, until their union holds every point of
+/// `points` (a guard against the float32 hull's rounding; a no-op when they already do).
+fn cover_points(mut caps: Vec<Capsule>, points: &[Vector3<f64>]) -> Vec<Capsule> {
+    let worst = points
+        .iter()
+        .map(|p| {
+            caps.iter()
+                .map(|c| point_segment_dist2(p, &c.a, &c.b).sqrt() - c.radius)
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    if worst > 0.0 {
+        for c in caps.iter_mut() {
+            c.radius += worst * (1.0 + 1e-9) + f64::MIN_POSITIVE;
+        }
+    }
+    caps
+}
+
+/// parry's quickhull of `points`, run in float32 on the points centred on their bounding
+/// box and scaled by a power of two to unit size (so that float32 resolves every set to
+/// the same relative precision): the hull's vertices as indices into `points`, and its
+/// triangles as indices into those. `None` where quickhull fails.
+pub(crate) fn hull_f32(points: &[Vector3<f64>]) -> Option<(Vec<usize>, Vec<[u32; 3]>)> {
+    let (mut lo, mut hi) = (
+        Vector3::repeat(f64::INFINITY),
+        Vector3::repeat(f64::NEG_INFINITY),
+    );
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let center = lo * 0.5 + hi * 0.5;
+    let half = (hi * 0.5 - lo * 0.5).max();
+    let scale = if half > 0.0 {
+        2f64.powi((half.log2().ceil() as i32).clamp(-1022, 1023))
+    } else {
+        1.0
+    };
+    let pts32: Vec<parry3d::math::Point<f32>> = points
+        .iter()
+        .map(|p| {
+            let q = (p - center) / scale;
+            parry3d::math::Point::new(q.x as f32, q.y as f32, q.z as f32)
+        })
+        .collect();
+    let (hv, tris) = parry3d::transformation::try_convex_hull(&pts32).ok()?;
+    // map the float32 hull vertices back to the input points they came from
+    let key = |p: &parry3d::math::Point<f32>| (p.x.to_bits(), p.y.to_bits(), p.z.to_bits());
+    let mut index = std::collections::HashMap::new();
+    for (i, p) in pts32.iter().enumerate() {
+        index.entry(key(p)).or_insert(i);
+    }
+    let idx: Option<Vec<usize>> = hv.iter().map(|p| index.get(&key(p)).copied()).collect();
+    Some((idx?, tris))
+}
+
+/// Relative thickness (to the largest span) below which a point set counts as flat (or
+/// collinear, or coincident): its hull is then taken in its plane (line, point), which is
+/// exact, where parry's float32 quickhull fails or panics.
+pub const FLAT: f64 = 1e-5;
+
+/// The hull of a flat, collinear or coincident point set, in its plane (line, point).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlatHull {
+    /// Indices of the points whose projections are the hull's vertices: a convex polygon
+    /// in order, a segment's two ends, or one point.
+    pub idx: Vec<usize>,
+    /// Those projections onto the set's plane (line, point).
+    pub proj: Vec<Vector3<f64>>,
+    /// The largest distance of any point from the plane (line, point): every point lies
+    /// within `thick` of the convex hull of `proj`.
+    pub thick: f64,
+}
+
+/// Principal axes of `points` (largest spread first), their centroid and the points' span
+/// along each axis.
+fn principal_spans(points: &[Vector3<f64>]) -> (Vector3<f64>, [Vector3<f64>; 3], [f64; 3]) {
+    let n = points.len() as f64;
+    let centroid = points.iter().fold(Vector3::zeros(), |s, p| s + p) / n;
+    let mut cov = Matrix3::zeros();
+    for p in points {
+        let d = p - centroid;
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    let axes = order.map(|k| {
+        let a = eig.eigenvectors.column(k).into_owned();
+        let n = a.norm();
+        if n > 0.0 && n.is_finite() {
+            a / n
+        } else {
+            Vector3::ith(k, 1.0)
+        }
+    });
+    let spans = axes.map(|a| {
+        let (lo, hi) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                let t = a.dot(&(p - centroid));
+                (lo.min(t), hi.max(t))
+            });
+        hi - lo
+    });
+    (centroid, axes, spans)
+}
+
+/// The hull of `points` in their plane (line, point) if they are flat: thinner than
+/// [`FLAT`] times their largest span across some axis; `None` for solid sets (and for an
+/// empty one).
+pub fn flat_hull(points: &[Vector3<f64>]) -> Option<FlatHull> {
+    if points.is_empty() {
+        return None;
+    }
+    let (c, axes, spans) = principal_spans(points);
+    let w = spans[0];
+    if !w.is_finite() || spans[2].is_nan() || spans[2] > FLAT * w {
+        return None;
+    }
+    Some(flat_hull_in(points, c, axes, spans))
+}
+
+/// [`flat_hull`] whatever the set's thickness (a fallback where a 3-D hull failed: `thick`
+/// then covers it).
+fn flat_hull_forced(points: &[Vector3<f64>]) -> FlatHull {
+    let (c, axes, spans) = principal_spans(points);
+    flat_hull_in(points, c, axes, spans)
+}
+
+fn flat_hull_in(
+    points: &[Vector3<f64>],
+    c: Vector3<f64>,
+    axes: [Vector3<f64>; 3],
+    spans: [f64; 3],
+) -> FlatHull {
+    let w = spans[0];
+    // dimension of the set: 0 (a point), 1 (a line) or 2 (a plane)
+    let dim = if w.is_nan() || w <= 0.0 {
+        0
+    } else if spans[1] <= FLAT * w {
+        1
+    } else {
+        2
+    };
+    let coord = |p: &Vector3<f64>, k: usize| axes[k].dot(&(p - c));
+    let project =
+        |p: &Vector3<f64>| -> Vector3<f64> { (0..dim).fold(c, |s, k| s + axes[k] * coord(p, k)) };
+    let idx: Vec<usize> = match dim {
+        0 => vec![0],
+        1 => {
+            let key = |i: &usize| coord(&points[*i], 0);
+            let lo = (0..points.len()).min_by(|a, b| key(a).total_cmp(&key(b)));
+            let hi = (0..points.len()).max_by(|a, b| key(a).total_cmp(&key(b)));
+            vec![lo.unwrap_or(0), hi.unwrap_or(0)]
+        }
+        _ => {
+            let uv: Vec<(f64, f64)> = points.iter().map(|p| (coord(p, 0), coord(p, 1))).collect();
+            convex_polygon(&uv)
+        }
+    };
+    let proj: Vec<Vector3<f64>> = idx.iter().map(|&i| project(&points[i])).collect();
+    let thick = points
+        .iter()
+        .map(|p| (p - project(p)).norm())
+        .fold(0.0, f64::max);
+    FlatHull { idx, proj, thick }
+}
+
+/// Indices of the vertices of the convex hull of 2-D points, counter-clockwise (Andrew's
+/// monotone chain: O(n log n), no iteration to converge; points on an edge are dropped).
+fn convex_polygon(p: &[(f64, f64)]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..p.len()).collect();
+    order.sort_by(|&a, &b| p[a].0.total_cmp(&p[b].0).then(p[a].1.total_cmp(&p[b].1)));
+    order.dedup_by(|a, b| p[*a] == p[*b]);
+    if order.len() < 3 {
+        return order;
+    }
+    let cross = |o: usize, a: usize, b: usize| {
+        (p[a].0 - p[o].0) * (p[b].1 - p[o].1) - (p[a].1 - p[o].1) * (p[b].0 - p[o].0)
+    };
+    let mut hull: Vec<usize> = Vec::with_capacity(2 * order.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let seq: Box<dyn Iterator<Item = &usize>> = if pass == 0 {
+            Box::new(order.iter())
+        } else {
+            Box::new(order.iter().rev())
+        };
+        for &i in seq {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], i) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(i);
+        }
+        hull.pop(); // the last point starts the other chain
+    }
+    if hull.len() < 2 {
+        // all points on one line (within rounding): its two ends
+        return vec![order[0], order[order.len() - 1]];
+    }
+    hull
 }
 
 /// An orthonormal frame `(u, v, w)` with `w` the capsule's nominal axis.
@@ -466,21 +721,26 @@ fn capsule_for(
 ) -> Option<Capsule> {
     let axis = (f.w + f.u * x[0] + f.v * x[1]).normalize();
     let origin = centroid + f.u * x[2] + f.v * x[3];
-    let mut dmax: f64 = 0.0;
+    // per point: its position t along the axis and its squared distance to the origin
+    // (one pass; the second reuses them)
+    let mut tn: Vec<(f64, f64)> = Vec::with_capacity(points.len());
+    let mut perp_max: f64 = 0.0;
     for p in points {
         let d = p - origin;
-        let perp2 = d.norm_squared() - axis.dot(&d).powi(2);
-        dmax = dmax.max(perp2.max(0.0).sqrt());
+        let t = axis.dot(&d);
+        let n2 = d.norm_squared();
+        perp_max = perp_max.max(n2 - t * t);
+        tn.push((t, n2));
     }
+    // sqrt is monotone and correctly rounded: the sqrt of the largest is the largest sqrt
+    let dmax = perp_max.max(0.0).sqrt();
     let r = dmax * (1.0 + x[4].abs());
     if !r.is_finite() {
         return None;
     }
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for p in points {
-        let d = p - origin;
-        let t = axis.dot(&d);
-        let perp2 = (d.norm_squared() - t * t).max(0.0);
+    for &(t, n2) in &tn {
+        let perp2 = (n2 - t * t).max(0.0);
         let w = (r * r - perp2).max(0.0).sqrt();
         lo = lo.min(t + w);
         hi = hi.max(t - w);
@@ -501,8 +761,9 @@ fn capsule_for(
     };
     let worst = points
         .iter()
-        .map(|p| point_segment_dist2(p, &c.a, &c.b).sqrt())
-        .fold(0.0, f64::max);
+        .map(|p| point_segment_dist2(p, &c.a, &c.b))
+        .fold(0.0, f64::max)
+        .sqrt();
     c.radius = c.radius.max(worst) * (1.0 + 1e-12) + 1e-12;
     Some(c)
 }
@@ -672,6 +933,57 @@ mod tests {
         assert!(!b.segment_within(&a, &e, 0.099));
         assert!(b.segment_within(&a, &e, 0.101));
         assert!((b.point_dist2(&Vector3::new(x + 0.1, 0.0, 0.0)) - 0.01).abs() < 1e-12);
+    }
+
+    #[test]
+    fn degenerate_sets_are_fitted_fast_and_covered() {
+        let mut rng = Rng(17);
+        let n = 1000;
+        let dir = Vector3::new(0.3, -0.5, 0.8).normalize();
+        let sets: Vec<(&str, Vec<Vector3<f64>>)> = vec![
+            ("collinear", (0..n).map(|_| dir * rng.unit()).collect()),
+            (
+                "coplanar",
+                (0..n)
+                    .map(|_| Vector3::new(rng.unit(), rng.unit(), 0.0))
+                    .collect(),
+            ),
+            ("identical", vec![Vector3::new(0.1, 0.2, 0.3); n]),
+            (
+                "two points",
+                (0..n).map(|i| Vector3::repeat((i % 2) as f64)).collect(),
+            ),
+            (
+                "offset",
+                (0..n).map(|_| rng.v(1.0) + Vector3::repeat(1e6)).collect(),
+            ),
+        ];
+        for (name, pts) in &sets {
+            for pieces in [1, 2, 8] {
+                let t = std::time::Instant::now();
+                // parry's quickhull panicked on the identical points; collinear ones in 8
+                // pieces took minutes
+                let caps = fit_capsules(pts, pieces, 0.0).unwrap();
+                let secs = t.elapsed().as_secs_f64();
+                assert!(
+                    secs < 1.0 || cfg!(debug_assertions),
+                    "{name} {pieces}: {secs} s"
+                );
+                let size = pts.iter().map(|p| p.amax()).fold(1.0, f64::max);
+                for p in pts {
+                    let out = caps
+                        .iter()
+                        .map(|c| point_segment_dist2(p, &c.a, &c.b).sqrt() - c.radius)
+                        .fold(f64::INFINITY, f64::min);
+                    assert!(out <= 1e-12 * size, "{name} {pieces}: outside by {out}");
+                }
+            }
+        }
+        let flat = flat_hull(&sets[1].1).unwrap();
+        assert!(flat.idx.len() >= 3 && flat.thick < 1e-12);
+        assert_eq!(flat_hull(&sets[0].1).unwrap().idx.len(), 2);
+        assert_eq!(flat_hull(&sets[2].1).unwrap().idx.len(), 1);
+        assert!(flat_hull(&sets[4].1).is_none());
     }
 
     #[test]

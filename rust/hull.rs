@@ -577,26 +577,25 @@ fn closest_tetrahedron(p: &[Vector3<f64>; 4]) -> (Vector3<f64>, u8) {
 /// The vertices of the convex hull of `points` (a subset of them, exact float64 values)
 /// and how far, at most, any of `points` lies outside their hull (≈ 0; add it to any
 /// clearance so the hull stays conservative). The hull is parry3d's quickhull (float32);
-/// the excess is measured with [`gjk`] in float64. Flat or tiny sets keep all points.
+/// the excess is measured with [`gjk`] in float64. Flat, collinear and coincident sets
+/// (thinner than [`crate::geometry::FLAT`] times their span) keep the points that span their
+/// plane, line or point exactly, the excess covering their thickness; tiny sets (fewer than
+/// four points) keep all points.
 pub fn hull_vertices(points: &[Vector3<f64>]) -> Option<(Vec<Vector3<f64>>, f64)> {
     Hull::new(points)?; // non-empty and finite
-    let pts32: Vec<parry3d::math::Point<f32>> = points
-        .iter()
-        .map(|p| parry3d::math::Point::new(p.x as f32, p.y as f32, p.z as f32))
-        .collect();
-    let mut keep: Vec<usize> = match parry3d::transformation::try_convex_hull(&pts32) {
-        Ok((hv, _)) if hv.len() >= 4 => {
-            // map the float32 hull vertices back to the input points they came from
-            let key = |p: &parry3d::math::Point<f32>| (p.x.to_bits(), p.y.to_bits(), p.z.to_bits());
-            let mut index = std::collections::HashMap::new();
-            for (i, p) in pts32.iter().enumerate() {
-                index.entry(key(p)).or_insert(i);
-            }
-            hv.iter()
-                .filter_map(|p| index.get(&key(p)).copied())
-                .collect()
-        }
-        _ => (0..points.len()).collect(),
+                        // flat, collinear or coincident sets never reach parry's quickhull (which fails or
+                        // panics on them): the points whose projections span their plane (line) are kept
+    let flat = if points.len() >= 4 {
+        crate::geometry::flat_hull(points)
+    } else {
+        None
+    };
+    let mut keep: Vec<usize> = match flat {
+        Some(f) => f.idx,
+        None => match crate::geometry::hull_f32(points) {
+            Some((hv, _)) if hv.len() >= 4 => hv,
+            _ => (0..points.len()).collect(),
+        },
     };
     keep.sort_unstable();
     keep.dedup();

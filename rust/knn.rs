@@ -632,6 +632,66 @@ pub fn check_k(k: i64, searched: usize, searched_name: &str) -> Result<usize> {
     Ok(k as usize)
 }
 
+/// The range of coordinate magnitudes a cloud pair may span for the kernels to be exact in
+/// `T`: below `hi` no squared distance overflows (3·(2·hi)² < `T::MAX`), and above `lo` no
+/// difference between two distinct values squares to a subnormal. Outside it, the clouds
+/// are rescaled by a power of two first ([`rescale_exponent`]).
+fn exact_range<T: Real>() -> (f64, f64) {
+    let (max, min, eps) = if std::mem::size_of::<T>() == 4 {
+        (
+            f32::MAX as f64,
+            f32::MIN_POSITIVE as f64,
+            f32::EPSILON as f64,
+        )
+    } else {
+        (f64::MAX, f64::MIN_POSITIVE, f64::EPSILON)
+    };
+    (min.sqrt() / eps, (max / 16.0).sqrt())
+}
+
+/// Largest coordinate magnitude of a flat xyz array (only the points whose `mask` entry is
+/// true, if given).
+pub(crate) fn max_abs<T: Real>(points: &[T], mask: Option<&[bool]>) -> f64 {
+    let mut m = 0.0f64;
+    for (i, p) in points.chunks_exact(3).enumerate() {
+        if mask.is_none_or(|mk| mk[i]) {
+            for v in p {
+                m = m.max(v.to_f64().abs());
+            }
+        }
+    }
+    m
+}
+
+/// `Some(e)` if clouds whose largest coordinate magnitude is `max_abs` must be scaled by
+/// 2^−e (bringing it into [1, 2)) for their squared distances to neither overflow nor
+/// underflow in `T`; `None` when they are fine as they are (the usual case: then nothing is
+/// copied). kNN and Chamfer are invariant under the scaling up to the factor 2^2e on the
+/// distances, and a power of two changes no rounding: the neighbours found are exactly the
+/// ones the unscaled arithmetic would find if it had the range.
+pub(crate) fn rescale_exponent<T: Real>(max_abs: f64) -> Option<i32> {
+    let (lo, hi) = exact_range::<T>();
+    if max_abs == 0.0 || (lo..=hi).contains(&max_abs) {
+        return None;
+    }
+    Some(max_abs.log2().floor() as i32)
+}
+
+/// `v · 2^k`, exact wherever the result is a normal number (two steps, so that `k` may
+/// exceed the exponent range of one factor).
+pub(crate) fn mul_pow2(v: f64, k: i32) -> f64 {
+    let (a, b) = (k / 2, k - k / 2);
+    v * 2f64.powi(a) * 2f64.powi(b)
+}
+
+/// `points` scaled by 2^−e (see [`rescale_exponent`]).
+pub(crate) fn scaled<T: Real>(points: &[T], e: i32) -> Vec<T> {
+    points
+        .iter()
+        .map(|v| T::from_f64(mul_pow2(v.to_f64(), -e)))
+        .collect()
+}
+
 /// Exact k nearest neighbours: for every query point, the indices of its `k` nearest
 /// reference points, nearest first, as a flat `(batch, points, k)` array.
 ///
@@ -653,16 +713,32 @@ pub fn knn<T: Real>(
     check_finite("reference", reference, ref_points)?;
     let s = Search::default();
     let mut out = vec![0i64; qshape.batch * qshape.points * k];
-    let shared = (!ref_batched).then(|| Layout::new(reference, None));
+    let shared = (!ref_batched).then(|| (Layout::new(reference, None), max_abs(reference, None)));
     out.par_chunks_mut(qshape.points * k)
         .zip(query.par_chunks(qshape.points * 3))
         .enumerate()
         .for_each(|(b, (o, q))| {
+            let own_ref = if ref_batched {
+                &reference[b * ref_points * 3..][..ref_points * 3]
+            } else {
+                reference
+            };
+            let ref_max = match &shared {
+                Some((_, m)) => *m,
+                None => max_abs(own_ref, None),
+            };
+            // Clouds whose squared distances would overflow (or underflow) T are searched
+            // scaled by a power of two: same neighbours, no infinite distances to tie.
+            if let Some(e) = rescale_exponent::<T>(ref_max.max(max_abs(q, None))) {
+                let r = Layout::new(&scaled(own_ref, e), None);
+                par_pass_knn(s, &Layout::new(&scaled(q, e), None), &r, k, o);
+                return;
+            }
             let own;
             let r = match &shared {
-                Some(l) => l,
+                Some((l, _)) => l,
                 None => {
-                    own = Layout::new(&reference[b * ref_points * 3..][..ref_points * 3], None);
+                    own = Layout::new(own_ref, None);
                     &own
                 }
             };
@@ -820,6 +896,38 @@ mod tests {
                 .arg,
             "query"
         );
+    }
+
+    #[test]
+    fn knn_indices_stay_valid_when_squared_distances_overflow_or_underflow() {
+        // f32: the squared distances (1e40, 4e40) overflow; they used to tie at +inf and
+        // give the padding index u32::MAX
+        let q = [0.0f32; 3];
+        let r = [2e20f32, 0.0, 0.0, 1e20, 0.0, 0.0];
+        assert_eq!(
+            knn(&q, CloudShape::new(1, 1), &r, 2, false, 2).unwrap(),
+            [1, 0]
+        );
+        // ... and underflow (9e-50, 1e-50, 4e-50: all 0 in f32)
+        let r = [3e-25f32, 0.0, 0.0, 1e-25, 0.0, 0.0, 2e-25, 0.0, 0.0];
+        assert_eq!(
+            knn(&q, CloudShape::new(1, 1), &r, 3, false, 3).unwrap(),
+            [1, 2, 0]
+        );
+        // f64, batched reference: one batch entry huge, one ordinary
+        let q = [0.0f64; 6];
+        let r = [
+            2e154, 0.0, 0.0, 1e154, 0.0, 0.0, 2.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+        ];
+        assert_eq!(
+            knn(&q, CloudShape::new(2, 1), &r, 2, true, 2).unwrap(),
+            [1, 0, 1, 0]
+        );
+        assert_eq!(rescale_exponent::<f32>(1.0), None);
+        assert_eq!(rescale_exponent::<f32>(1e20), Some(66));
+        assert_eq!(rescale_exponent::<f64>(1e20), None);
+        assert_eq!(mul_pow2(3.0, -1074), 3.0 * f64::from_bits(1));
+        assert_eq!(mul_pow2(f64::MIN_POSITIVE, 2000), 2f64.powi(978));
     }
 
     #[test]

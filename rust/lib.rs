@@ -23,6 +23,11 @@ pub mod simd;
 pub mod testing;
 pub mod threads;
 
+// Property tests of the whole core (proptest): against brute force and float64 references,
+// and no panic on any finite input.
+#[cfg(test)]
+mod proptests;
+
 #[cfg(feature = "python")]
 mod python;
 

@@ -98,10 +98,10 @@ def test_reach_score_names_a_single_configuration_and_takes_bfloat16() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        (dict(steps=10**12), "^steps: expected an integer in"),
-        (dict(samples=10**12), "^samples: expected an integer in"),
-        (dict(update_threads=2**40), "^update_threads: expected an integer in"),
-        (dict(restarts=10**12), "^restarts: expected an integer in"),
+        (dict(steps=10**12), "^steps: expected an integer ≤ 10000000"),
+        (dict(samples=10**12), "^samples: expected an integer ≤ 100000000"),
+        (dict(update_threads=2**40), "^update_threads: expected an integer ≤ 1024"),
+        (dict(restarts=10**12), "^restarts: expected an integer ≤ 10000000"),
     ],
 )
 def test_huge_run_lengths_are_refused_naming_the_argument(kwargs: dict, match: str) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 from mace.errors import InputError
 
 __all__ = [
+    "bounded_int",
     "choice",
     "fail",
     "fail_dtype",
@@ -83,15 +84,7 @@ def nonneg_int(name: str, value: Any) -> int:
 
 def finite_real(name: str, value: Any) -> float:
     """``value`` as a finite ``float`` (bools and non-numbers are refused)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise fail(name, "a finite number", value)
-    try:
-        v = float(value)
-    except (OverflowError, ValueError):  # an int beyond float64
-        raise fail(name, "a finite number", value) from None
-    if not math.isfinite(v):
-        raise fail(name, "a finite number", value)
-    return v
+    return _real_or_fail(name, value, "a finite number")
 
 
 def positive_real(name: str, value: Any) -> float:
@@ -129,13 +122,30 @@ def real_in(
 
 
 def _real_or_fail(name: str, value: Any, what: str) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, numbers.Real)
-        or not math.isfinite(float(value))
-    ):
+    """A real number as a finite ``float``; bools, non-numbers, NaN, inf and integers too
+    large for a float64 are refused as ``what``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise fail(name, what, value)
-    return float(value)
+    try:
+        v = float(value)
+    except (OverflowError, ValueError, TypeError):  # e.g. an int beyond float64
+        raise fail(name, what, value) from None
+    if not math.isfinite(v):
+        raise fail(name, what, value)
+    return v
+
+
+def bounded_int(name: str, value: Any, lo: int, hi: int, above: str) -> int:
+    """``value`` as an ``int`` in ``[lo, hi]``, of any size on input (bools are refused).
+
+    Below ``lo`` (or not an integer) it is refused as "an integer ≥ lo"; above ``hi`` with
+    ``above`` as the expectation (e.g. "an integer no larger than the cloud (5 points)").
+    """
+    if not _is_int(value) or value < lo:
+        raise fail(name, f"an integer ≥ {lo}", value)
+    if value > hi:
+        raise fail(name, above, value)
+    return int(value)
 
 
 def choice(name: str, value: Any, options: Iterable[Any]) -> Any:

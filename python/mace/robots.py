@@ -100,16 +100,37 @@ class _Joint:
     upper: float
 
 
-def _floats(text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
+def _floats(text: str | None, default: tuple[float, ...], where: str = "urdf") -> tuple[float, ...]:
+    """The numbers of a URDF attribute (``default`` when it is absent): as many as
+    ``default`` has, finite; otherwise an InputError naming ``where``."""
     if text is None:
         return default
-    return tuple(float(v) for v in text.split())
+    try:
+        values = tuple(float(v) for v in text.split())
+    except ValueError:
+        values = ()
+    if len(values) != len(default) or not all(math.isfinite(v) for v in values):
+        raise InputError(f"{where}: expected {len(default)} finite numbers, got {text!r}")
+    return values
 
 
-def _origin(el: ET.Element | None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def _origin(
+    el: ET.Element | None, where: str = "urdf"
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     if el is None:
         return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    return _floats(el.get("xyz"), (0.0, 0.0, 0.0)), _floats(el.get("rpy"), (0.0, 0.0, 0.0))
+    xyz = _floats(el.get("xyz"), (0.0, 0.0, 0.0), f"{where} origin xyz")
+    return xyz, _floats(el.get("rpy"), (0.0, 0.0, 0.0), f"{where} origin rpy")
+
+
+def _number(text: str | None, default: str, where: str) -> float:
+    try:
+        v = float(text if text is not None else default)
+    except ValueError:
+        raise InputError(f"{where}: expected a number, got {text!r}") from None
+    if math.isnan(v):
+        raise InputError(f"{where}: expected a number, got {text!r}")
+    return v
 
 
 def _rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
@@ -166,25 +187,71 @@ def load_mesh_vertices(path: str | os.PathLike[str]) -> np.ndarray:
     return out
 
 
-def _primitive_vertices(geom: ET.Element) -> np.ndarray | None:
-    """Points whose convex hull holds a URDF primitive (box, sphere, cylinder)."""
+def _primitive_vertices(geom: ET.Element) -> tuple[str, np.ndarray] | None:
+    """Points whose convex hull holds a URDF primitive (box, sphere, cylinder), with the
+    primitive's description; ``None`` for none. Raises ``ValueError`` (saying what is wrong)
+    for unreadable or non-positive sizes."""
+
+    def sizes(el: ET.Element, attr: str, n: int, default: str) -> tuple[float, ...]:
+        text = el.get(attr, default)
+        try:
+            vals = tuple(float(v) for v in text.split())
+        except ValueError:
+            raise ValueError(f"{attr}={text!r} is not {n} number(s)") from None
+        if len(vals) != n or not all(math.isfinite(v) and v > 0 for v in vals):
+            raise ValueError(f"{attr}={text!r}: expected {n} finite number(s) > 0")
+        return vals
+
     box = geom.find("box")
     if box is not None:
-        h = np.array(_floats(box.get("size"), (0.0, 0.0, 0.0))) / 2
+        h = np.array(sizes(box, "size", 3, "")) / 2
         corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-        return corners * h
+        return f"<box size={box.get('size', '')!r}>", corners * h
     sphere = geom.find("sphere")
     if sphere is not None:
-        r = float(sphere.get("radius", "0"))
-        return np.zeros((1, 3)) if r == 0 else np.vstack([np.eye(3) * r, -np.eye(3) * r])
+        (r,) = sizes(sphere, "radius", 1, "")
+        return f"<sphere radius={sphere.get('radius')!r}>", np.vstack(
+            [np.eye(3) * r, -np.eye(3) * r]
+        )
     cyl = geom.find("cylinder")
     if cyl is not None:
-        r, half = float(cyl.get("radius", "0")), float(cyl.get("length", "0")) / 2
+        (r,) = sizes(cyl, "radius", 1, "")
+        (length,) = sizes(cyl, "length", 1, "")
+        half = length / 2
         n = 32
         rr = r / math.cos(math.pi / n)  # circumscribed polygon: its hull holds the circle
         th = np.arange(n) * 2 * math.pi / n
         ring = np.stack([rr * np.cos(th), rr * np.sin(th)], axis=1)
-        return np.vstack([np.c_[ring, np.full(n, z)] for z in (-half, half)])
+        what = f"<cylinder radius={cyl.get('radius')!r} length={cyl.get('length')!r}>"
+        return what, np.vstack([np.c_[ring, np.full(n, z)] for z in (-half, half)])
+    return None
+
+
+#: Relative thickness (to the largest extent) at or below which collision geometry counts
+#: as degenerate — a point, a segment or a flat patch: its convex hull has no volume.
+DEGENERATE = 1e-9
+
+
+def _degenerate(v: np.ndarray) -> str | None:
+    """Why the convex hull of the points ``v`` ``(N, 3)`` has no volume (``None`` if it has
+    one): non-finite, a single point, collinear or flat (up to :data:`DEGENERATE`)."""
+    if v.shape[0] == 0:
+        return "has no vertices"
+    if not np.all(np.isfinite(v)):
+        return "has non-finite coordinates"
+    c = v - v.mean(axis=0)
+    with np.errstate(all="ignore"):
+        _, _, vt = np.linalg.svd(c, full_matrices=False)
+        proj = c @ vt.T
+    spans = np.pad(np.ptp(proj, axis=0), (0, 3 - proj.shape[1]))
+    if not np.all(np.isfinite(spans)):
+        return "has coordinates too large to handle"
+    if not spans[0] > 0:
+        return "is a single point (zero volume)"
+    if spans[1] <= DEGENERATE * spans[0]:
+        return "is collinear (a segment: zero volume)"
+    if spans[2] <= DEGENERATE * spans[0]:
+        return "is flat (zero volume)"
     return None
 
 
@@ -224,13 +291,19 @@ class UrdfRobot:
             float(base[2]),
         )
         held = dict(held or {})
-        root = ET.parse(self.urdf_path).getroot()
+        file = f"urdf: {self.urdf_path}"
+        try:
+            root = ET.parse(self.urdf_path).getroot()
+        except OSError as e:
+            raise InputError(f"{file}: cannot be read ({e.strerror or e})") from None
+        except ET.ParseError as e:
+            raise InputError(f"{file}: not valid XML ({e})") from None
         links = {el.get("name", ""): el for el in root.findall("link")}
-        joints = [self._joint(el) for el in root.findall("joint")]
+        joints = [self._joint(el, file) for el in root.findall("joint")]
         children = {j.child for j in joints}
         roots = [n for n in links if n not in children]
         if len(roots) != 1:
-            raise _validate.fail("urdf", "one root link", roots)
+            raise InputError(f"{file}: expected one root link, got {roots}")
         # topological order, joints in file order (PyBullet's link numbering)
         order = [roots[0]]
         placed = {roots[0]}
@@ -240,7 +313,7 @@ class UrdfRobot:
             rest = [j for j in pending if j.parent not in placed]
             ready = [j for j in pending if j.parent in placed]
             if not ready:
-                raise InputError("urdf: joints do not form a tree rooted at the root link")
+                raise InputError(f"{file}: joints do not form a tree rooted at the root link")
             for j in ready:
                 order.append(j.child)
                 placed.add(j.child)
@@ -283,12 +356,19 @@ class UrdfRobot:
         self.joint_names: tuple[str, ...] = tuple(names)
         self.lower = np.array(lower, dtype=np.float64)
         self.upper = np.array(upper, dtype=np.float64)
-        self._chain = _core.KinematicChain(
-            parents, xyz, rpy, axes, kinds, dof_index, held_v, self.lower, self.upper
-        )
+        try:
+            self._chain = _core.KinematicChain(
+                parents, xyz, rpy, axes, kinds, dof_index, held_v, self.lower, self.upper
+            )
+        except InputError as e:  # e.g. a moving joint with a zero axis
+            raise InputError(f"{file}: {e}") from None
         self._parents = parents
         self._group = np.array(group, dtype=np.int64)
         self._links_xml = links
+        # degenerate or unreadable primitives are refused now, naming the file and link
+        # (meshes are read, and checked, when the collision geometry is first needed)
+        for name, el in links.items():
+            self._collision_vertices(name, el, meshes=False)
         ee = ee_link if ee_link is not None else order[-1]
         if ee not in index:
             raise _validate.fail("ee_link", "the name of a link", ee)
@@ -300,22 +380,27 @@ class UrdfRobot:
                 raise _validate.fail("adjacent_exclusions", "pairs of link names", (a, b))
 
     @staticmethod
-    def _joint(el: ET.Element) -> _Joint:
-        xyz, rpy = _origin(el.find("origin"))
+    def _joint(el: ET.Element, file: str) -> _Joint:
+        where = f"{file}: joint {el.get('name')!r}"
+        xyz, rpy = _origin(el.find("origin"), where)
         axis_el = el.find("axis")
-        axis = _floats(axis_el.get("xyz") if axis_el is not None else None, (1.0, 0.0, 0.0))
+        axis_xyz = axis_el.get("xyz") if axis_el is not None else None
+        axis = _floats(axis_xyz, (1.0, 0.0, 0.0), f"{where} axis xyz")
         kind = el.get("type", "fixed")
         if kind not in _KINDS:
-            raise InputError(f"urdf: joint {el.get('name')!r} has unsupported type {kind!r}")
+            raise InputError(f"{where}: unsupported type {kind!r} (one of {sorted(_KINDS)})")
         lim = el.find("limit")
         if kind == "continuous" or lim is None:
             lo, hi = -math.inf, math.inf
         else:
-            lo, hi = float(lim.get("lower", "0")), float(lim.get("upper", "0"))
+            lo = _number(lim.get("lower"), "0", f"{where} limit lower")
+            hi = _number(lim.get("upper"), "0", f"{where} limit upper")
+            if lo > hi:
+                raise InputError(f"{where} limit: expected lower ≤ upper, got {lo} > {hi}")
         parent = el.find("parent")
         child = el.find("child")
         if parent is None or child is None:
-            raise InputError(f"urdf: joint {el.get('name')!r} lacks a parent or child")
+            raise InputError(f"{where}: lacks a parent or child")
         return _Joint(
             name=el.get("name", ""),
             kind=kind,
@@ -405,24 +490,55 @@ class UrdfRobot:
         el = self._links_xml.get(link)
         if el is None:
             raise _validate.fail("link", "the name of a link", link)
+        return self._collision_vertices(link, el, meshes=True)
+
+    def _collision_vertices(self, link: str, el: ET.Element, meshes: bool) -> np.ndarray | None:
+        """:meth:`link_vertices` of link ``link`` (element ``el``); without ``meshes``, only
+        its primitives are read (and checked): the cheap check made at construction."""
         parts = []
+
+        def refuse(what: str, why: str) -> InputError:
+            return InputError(
+                f"urdf: {self.urdf_path}: link {link!r}: collision {what} {why}; expected "
+                "finite geometry with a non-zero volume"
+            )
+
         for col in el.findall("collision"):
             geom = col.find("geometry")
             if geom is None:
                 continue
-            xyz, rpy = _origin(col.find("origin"))
+            try:
+                xyz, rpy = _origin(col.find("origin"))
+            except ValueError as e:
+                raise refuse("<origin>", f"is unreadable ({e})") from None
             mesh = geom.find("mesh")
+            if mesh is not None and not meshes:
+                continue
             if mesh is not None:
                 fn = mesh.get("filename", "")
+                what = f"mesh {fn!r}"
                 if fn.startswith("package://"):
                     fn = fn[len("package://") :]
                 path = Path(fn) if os.path.isabs(fn) else self.urdf_path.parent / fn
-                v = load_mesh_vertices(path) * np.array(_floats(mesh.get("scale"), (1.0, 1.0, 1.0)))
+                try:
+                    scale = np.array(_floats(mesh.get("scale"), (1.0, 1.0, 1.0)))
+                    v = load_mesh_vertices(path) * scale
+                except InputError as e:
+                    raise refuse(what, f"cannot be read ({e})") from None
+                except (OSError, ValueError, struct.error) as e:
+                    raise refuse(what, f"cannot be read ({type(e).__name__}: {e})") from None
             else:
-                prim = _primitive_vertices(geom)
+                try:
+                    prim = _primitive_vertices(geom)
+                except ValueError as e:
+                    raise refuse("geometry", f"has bad sizes ({e})") from None
                 if prim is None:
                     continue
-                v = prim
+                what, v = prim
+            # degenerate geometry is refused here, before any convex hull is taken of it
+            why = _degenerate(v)
+            if why is not None:
+                raise refuse(what, why)
             parts.append(v @ _rpy_matrix(rpy).T + np.array(xyz))
         return np.vstack(parts) if parts else None
 

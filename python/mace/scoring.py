@@ -74,7 +74,11 @@ def chamfer_k(
         mask = bool_array(sample_mask, "sample_mask")
         if single and mask.ndim == 1:
             mask = mask[None]
-    k = _validate.positive_int("k", k)
+    n, m = s.shape[1], t.shape[-2]
+    if one_sided or n <= m:
+        k = _k(k, n, "sample cloud")
+    else:
+        k = _k(k, m, "target cloud")
     out = _core.chamfer_k(s, t, k, bool(one_sided), mask)
     return origin.back(out)
 
@@ -99,7 +103,7 @@ def knn(query: Any, reference: Any, k: int) -> Any:
     r, _, _ = clouds(reference, "reference", dtype=q.dtype)
     if r.shape[0] == 1 and np.ndim(reference) == 2:
         r = r[0]
-    k = _validate.positive_int("k", k)
+    k = _k(k, r.shape[-2], "reference cloud")
     out = _core.knn(q, r, k)
     return origin.back(out[0] if single else out)
 
@@ -154,7 +158,10 @@ def finger_contacts_mesh(
     bundle of rays parallel to ``d_f`` across the disc — a centre ray and concentric rings,
     the outermost on the rim, ``1 + 3K(K+1)`` rays in all (1, 7, 19, 37, 61, 91, 127, …;
     the smallest such count ≥ ``rays``). Depth and misses as in :func:`finger_contacts`.
-    Ray casts go through parry's BVH over the triangles, in float32. The depths converge to
+    Ray casts go through parry's BVH over the triangles, in float32, on the mesh centred and
+    scaled (by a power of two) to unit size, each ray starting just outside the mesh's
+    bounding sphere: the relative precision is the same at every scale, distance from the
+    origin and radius; hit points and depths are mapped back in float64. The depths converge to
     those of a dense surface sample of the mesh as ``rays`` grows (from above: both only see
     a subset of the swept disc).
 
@@ -166,7 +173,7 @@ def finger_contacts_mesh(
         faces: ``(T, 3)`` integer vertex indices.
         directions: ``(F, 3)`` finger directions, any nonzero length.
         radius: disc radius ``> 0``.
-        rays: minimum number of rays per finger (≥ 1; 1 is a line finger).
+        rays: minimum number of rays per finger (1 to 1,000,000; 1 is a line finger).
 
     Returns:
         ``(points (F, 3), depth (F,), hit (F,))`` numpy arrays (float32 if ``vertices`` is,
@@ -182,7 +189,7 @@ def finger_contacts_mesh(
     f = _faces(faces, v.shape[0])
     d = _directions(directions)
     r = _radius(radius)
-    rays = _validate.positive_int("rays", rays)
+    rays = _validate.bounded_int("rays", rays, 1, MAX_RAYS, f"an integer ≤ {MAX_RAYS}")
     points, depth, hit = _core.finger_contacts_mesh(v, f, d, r, rays)
     return origin.back(points), origin.back(depth), origin.back(hit)
 
@@ -196,6 +203,17 @@ def _directions(directions: Any) -> np.ndarray:
 
 def _radius(radius: Any) -> float:
     return _validate.positive_real("radius", radius)
+
+
+#: The most rays :func:`finger_contacts_mesh` casts per finger.
+MAX_RAYS = 1_000_000
+
+
+def _k(k: Any, points: int, cloud: str) -> int:
+    """``k`` as an int in ``[1, points]`` (of any size on input: the error names ``k``). An
+    empty cloud is left to the core, which names the cloud."""
+    what = f"an integer no larger than the {cloud} it searches ({points} points)"
+    return _validate.bounded_int("k", k, 1, points if points else 2**63 - 1, what)
 
 
 def _faces(faces: Any, n_vertices: int) -> np.ndarray:

@@ -759,8 +759,10 @@ def resolve_arguments(**given: Any) -> dict[str, Any]:
     ):
         if value is None:
             raise _validate.fail(name, "a value (or a schedule=)", value)
-    steps = _validate.int_in("steps", steps, 1, MAX_STEPS)
-    samples = _validate.int_in("samples", samples, 1, MAX_SAMPLES)
+    steps = _validate.bounded_int("steps", steps, 1, MAX_STEPS, f"an integer ≤ {MAX_STEPS}")
+    samples = _validate.bounded_int(
+        "samples", samples, 1, MAX_SAMPLES, f"an integer ≤ {MAX_SAMPLES}"
+    )
     resample_every = _validate.positive_int("resample_every", resample_every)
     if batch is None:
         batch = max(1, samples // 2)
@@ -774,11 +776,15 @@ def resolve_arguments(**given: Any) -> dict[str, Any]:
     if callback is not None and not callable(callback):
         raise _validate.fail("callback", "a callable or None", callback)
     if update_threads is not None:
-        update_threads = _validate.int_in("update_threads", update_threads, 1, 1024)
+        update_threads = _validate.bounded_int(
+            "update_threads", update_threads, 1, 1024, "an integer ≤ 1024"
+        )
     nan_policy = _validate.choice("nan_policy", nan_policy, _NAN_POLICIES)
     if level is not None:
         level = _validate.real_in("level", level, 0.0, 1.0)
-    restarts = _validate.int_in("restarts", restarts, 1, MAX_STEPS)
+    restarts = _validate.bounded_int(
+        "restarts", restarts, 1, MAX_STEPS, f"an integer ≤ {MAX_STEPS}"
+    )
     if method == "subset":
         if level is None:
             raise _validate.fail("level", "a level in [0, 1] for method='subset'", level)
