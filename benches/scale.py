@@ -8,10 +8,11 @@ Each observation is tuned with the grasp domain's schedule on the shipped prior.
 observations per minute of
 
 - serial: ``mace.tune_many`` in this process with the default threads (torch and the Rust
-  core use every CPU), timed twice (before and after Ray) and averaged;
+  core use every CPU);
 - Ray, cold: a fresh local Ray with ``num_cpus=2`` and one task per CPU, including the
   workers' first import of torch and mace and the prior's trip through the object store;
-- Ray, warm: the same campaign again on the same workers;
+- Ray, warm: the same campaign again on the same workers; serial and warm runs alternate
+  ``--repeat`` times and the medians are reported;
 
 and Ray's overhead per task: (wall time × workers − the tunings' own time) / tasks, as a
 share of one tuning.
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import time
@@ -44,6 +46,9 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--observations", type=int, default=8)
     p.add_argument("--steps", type=int, default=None, help="default: the schedule's")
+    p.add_argument(
+        "--repeat", type=int, default=2, help="serial and warm Ray runs, alternated (default 2)"
+    )
     args = p.parse_args()
 
     import ray
@@ -73,24 +78,28 @@ def main() -> int:
         assert not c.errors and len(c.completed) == n
         return time.perf_counter() - t0, c.timings["tuning"]
 
-    s1 = serial()
     t0 = time.perf_counter()
     ray.init(num_cpus=WORKERS, include_dashboard=False, log_to_driver=False)
     start_s = time.perf_counter() - t0
     cold = wide()
-    warm = wide()
+    serials, warms = [], []
+    for _ in range(max(1, args.repeat)):  # alternated, so that the machine's drift hits both
+        serials.append(serial())
+        warms.append(wide())
     ray.shutdown()
-    s2 = serial()
-    s_wall = (s1[0] + s2[0]) / 2
-    one = (s1[1] + s2[1]) / (2 * n)
+    s_wall = statistics.median(w for w, _ in serials)
+    one = statistics.median(t for _, t in serials) / n
+    warm = (statistics.median(w for w, _ in warms), statistics.median(t for _, t in warms))
 
     print(f"\n{n} grasp observations, {schedule.describe()}; {os.cpu_count()} CPUs")
-    print(f"serial runs: {s1[0]:.1f} s and {s2[0]:.1f} s; one tuning {one:.2f} s")
+    runs = ", ".join(f"{w:.1f}" for w, _ in serials)
+    print(f"serial runs: {runs} s (median {s_wall:.1f}); one tuning {one:.2f} s")
+    print("warm Ray runs: " + ", ".join(f"{w:.1f}" for w, _ in warms) + " s")
     print(f"ray.init (local, {WORKERS} CPUs): {start_s:.1f} s (not counted below)\n")
     print("| run | wall s | obs/min | vs serial | one tuning s | Ray overhead/task |")
     print("|---|---:|---:|---:|---:|---:|")
     print(f"| serial | {s_wall:.1f} | {60 * n / s_wall:.1f} | 1.00× | {one:.2f} | — |")
-    for name, (wall, tuning) in (("Ray, cold", cold), ("Ray, warm", warm)):
+    for name, (wall, tuning) in (("Ray, cold", cold), ("Ray, warm (median)", warm)):
         per = tuning / n
         overhead = (wall * WORKERS - tuning) / n
         print(

@@ -289,10 +289,13 @@ def test_finger_contacts_mesh_is_scale_invariant(
     ints(),
 )
 def test_finger_contacts_mesh(vertices: Any, faces: Any, dirs: Any, radius: Any, rays: Any) -> None:
-    with np.errstate(all="ignore"):
-        f = np.asarray(as_float64(faces)).clip(-2, 12)
-        f = np.nan_to_num(f, nan=0).astype(np.int64)
-    for face_array in (f, f.astype(np.uint32) if (f >= 0).all() else f):
+    try:  # mostly valid vertex indices, in several integer dtypes
+        with np.errstate(all="ignore"):
+            f = np.nan_to_num(as_float64(faces).clip(-2, 12), nan=0).astype(np.int64)
+        candidates = [f, f.astype(np.uint32) if (f >= 0).all() else f, faces]
+    except (TypeError, ValueError):
+        candidates = [faces]
+    for face_array in candidates:
         try:
             out = scoring.finger_contacts_mesh(vertices, face_array, dirs, radius, rays)
         except DOCUMENTED:

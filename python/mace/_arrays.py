@@ -77,7 +77,8 @@ def float_array(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.nda
     if kind not in "fiu":
         raise _validate.fail_dtype(arg, "a real-valued numeric array", arr.dtype)
     want = dtype if dtype is not None else _float_for(arr.dtype)
-    return np.ascontiguousarray(arr, dtype=want), origin
+    with np.errstate(over="ignore"):  # values beyond float32 become inf: refused as such
+        return np.ascontiguousarray(arr, dtype=want), origin
 
 
 def _float_for(dtype: np.dtype) -> np.dtype:
@@ -130,3 +131,18 @@ def clouds(x: Any, arg: str, dtype: np.dtype | None = None) -> tuple[np.ndarray,
         raise _validate.fail_shape(arg, "last dimension 3 (xyz)", arr.shape)
     single = arr.ndim == 2
     return (arr[None] if single else arr), origin, single
+
+
+def cloud_pair(
+    a: Any, a_name: str, b: Any, b_name: str
+) -> tuple[np.ndarray, Origin, bool, np.ndarray]:
+    """Two clouds for one kernel (:func:`clouds` each), in the wider of their float dtypes:
+    float64 when either is float64, so that neither is narrowed. Returns ``a`` (with a batch
+    axis), its origin, whether it was a single cloud, and ``b`` as given (2-D or 3-D)."""
+    x, origin, single = clouds(a, a_name)
+    y, _, _ = clouds(b, b_name)
+    if y.shape[0] == 1 and np.ndim(b) == 2:
+        y = y[0]
+    if x.dtype != y.dtype:
+        x, y = x.astype(np.float64), y.astype(np.float64)
+    return x, origin, single, y

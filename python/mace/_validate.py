@@ -187,3 +187,17 @@ def rng(name: str, seed: Any) -> np.random.Generator:
     if seed is not None and (not _is_int(seed) or seed < 0):
         raise fail(name, "a non-negative integer seed, a numpy Generator or None", seed)
     return np.random.default_rng(None if seed is None else int(seed))
+
+
+#: The most points a generator makes in one call (all clouds together): 1.2 GB of float32.
+MAX_POINTS = 10**8
+
+
+def cloud_count(n: Any, points: Any) -> tuple[int, int]:
+    """``(n, points)`` of a generator: ``n`` ≥ 0 clouds of ``points`` ≥ 1 points, at most
+    :data:`MAX_POINTS` in all."""
+    n = bounded_int("n", n, 0, MAX_POINTS, f"an integer ≤ {MAX_POINTS}")
+    points = bounded_int("points", points, 1, MAX_POINTS, f"an integer ≤ {MAX_POINTS}")
+    if n * points > MAX_POINTS:
+        raise fail("points", f"n · points ≤ {MAX_POINTS} (n = {n})", points)
+    return n, points

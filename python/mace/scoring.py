@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from mace import _core, _validate
-from mace._arrays import _is_tensor, bool_array, clouds, float_array
+from mace._arrays import _is_tensor, bool_array, cloud_pair, clouds, float_array
 from mace.collision import ArmCheck, ArmChecker, Box
 
 __all__ = [
@@ -58,17 +58,15 @@ def chamfer_k(
             ``k`` masked-in points gets ``+inf``.
 
     Returns:
-        ``(B,)`` distances — ``(1,)`` for a single cloud — in the dtype of ``samples``
-        (float32 or float64); a numpy array, or a torch tensor if ``samples`` was one.
+        ``(B,)`` distances — ``(1,)`` for a single cloud — in float64 when either cloud is
+        float64, else float32 (neither input is narrowed); a numpy array, or a torch tensor
+        if ``samples`` was one.
 
     Raises:
         InputError: wrong shapes or dtypes, empty clouds, NaN/inf, ``k`` out of range, a
             mask of the wrong shape.
     """
-    s, origin, single = clouds(samples, "samples")
-    t, _, _ = clouds(target, "target", dtype=s.dtype)
-    if t.shape[0] == 1 and np.ndim(target) == 2:
-        t = t[0]
+    s, origin, single, t = cloud_pair(samples, "samples", target, "target")
     mask = None
     if sample_mask is not None:
         mask = bool_array(sample_mask, "sample_mask")
@@ -99,10 +97,7 @@ def knn(query: Any, reference: Any, k: int) -> Any:
         int64 indices into the reference cloud, ``(B, N, k)`` — ``(N, k)`` for a single
         query cloud; numpy, or a torch tensor (same device) if ``query`` was one.
     """
-    q, origin, single = clouds(query, "query")
-    r, _, _ = clouds(reference, "reference", dtype=q.dtype)
-    if r.shape[0] == 1 and np.ndim(reference) == 2:
-        r = r[0]
+    q, origin, single, r = cloud_pair(query, "query", reference, "reference")
     k = _k(k, r.shape[-2], "reference cloud")
     out = _core.knn(q, r, k)
     return origin.back(out[0] if single else out)

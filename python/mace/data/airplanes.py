@@ -325,7 +325,7 @@ def sample_surface(
     Faces are drawn with probability proportional to their area, then a point uniformly
     inside each drawn triangle. Returns ``(points, 3)`` float32.
     """
-    points = _validate.positive_int("points", points)
+    _, points = _validate.cloud_count(1, points)
     rng = _validate.rng("rng", rng)
     areas = np.asarray(mesh.area_faces, dtype=np.float64)
     cdf = np.cumsum(areas)
@@ -376,8 +376,7 @@ def airplanes(n: int, points: int = 2048, seed: int = 0, rotate: bool = False) -
     uniform in [−π/4, π/4] (the seed's training augmentation), drawn from its own stream
     so the shapes do not change with the flag.
     """
-    n = _validate.nonneg_int("n", n)
-    points = _validate.positive_int("points", points)
+    n, points = _validate.cloud_count(n, points)
     seed = _validate.nonneg_int("seed", seed)
     out = np.empty((n, points, 3), dtype=np.float32)
     for i in range(n):

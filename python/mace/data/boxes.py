@@ -91,8 +91,7 @@ def boxes(
     Returns:
         ``(n, points, 3)`` float32 clouds, and the params when ``return_params``.
     """
-    n = _validate.nonneg_int("n", n)
-    points = _validate.positive_int("points", points)
+    n, points = _validate.cloud_count(n, points)
     rng = _rng(seed)
     params = BoxParams(
         size=rng.uniform(EDGE_MIN, EDGE_MAX, size=(n, 3)),
@@ -114,11 +113,11 @@ def box_surface(
     Returns:
         ``(n, points, 3)`` float32.
     """
-    points = _validate.positive_int("points", points)
     size = np.asarray(params.size, dtype=np.float64).reshape(-1, 3)
     angle = np.asarray(params.angle, dtype=np.float64).reshape(-1)
     if len(angle) != len(size):
         raise _validate.fail("params", f"one angle per box ({len(size)})", len(angle))
+    _, points = _validate.cloud_count(len(size), points)
     bad = size[~(np.isfinite(size) & (size > 0))]
     if bad.size:
         raise _validate.fail("params", "finite box sizes > 0", float(bad[0]))
