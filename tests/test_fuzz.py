@@ -121,6 +121,22 @@ def as_float64(x: Any) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
+def computes_in_float64(x: Any) -> bool:
+    """Whether the array boundary keeps ``x`` in float64 (float64 in either byte order,
+    32/64-bit integers)."""
+    from mace._arrays import _float_for
+
+    if isinstance(x, torch.Tensor):
+        return x.dtype in (torch.float64, torch.int32, torch.int64)
+    return _float_for(np.asarray(x).dtype) == np.float64
+
+
+def square(x: float) -> float:
+    """``x²``, inf instead of an OverflowError."""
+    with np.errstate(over="ignore"):
+        return float(np.float64(x) ** 2)
+
+
 def is_wide(out: Any) -> bool:
     """Whether a result came back in float64 (else float32 arithmetic is expected)."""
     return getattr(out, "dtype", None) in (np.float64, torch.float64)
@@ -171,7 +187,7 @@ def test_chamfer_k(samples: Any, target: Any, k: Any, one_sided: bool) -> None:
         spread = float(max(np.ptp(s, axis=-2).max(initial=0), np.ptp(t, axis=-2).max(initial=0)))
     note(f"ref {ref}, out {out}")
     terms = (s.shape[-2] + t.shape[-2]) * int(k)
-    assert_close(out, ref, is_wide(out), spread**2, terms)
+    assert_close(out, ref, is_wide(out), square(spread), terms)
 
 
 @given(clouds(), clouds(), ints())
@@ -188,17 +204,17 @@ def test_knn(query: Any, reference: Any, k: Any) -> None:
         r = np.broadcast_to(r, (len(q), *r.shape))
     assert idx.shape == (*q.shape[:2], int(k))
     assert ((idx >= 0) & (idx < r.shape[1])).all(), "an index outside the reference"
-    wide = q.dtype == np.float64 and as_float64(query).dtype == np.float64
-    wide = getattr(query, "dtype", None) in (np.float64, torch.float64)
+    wide = computes_in_float64(query) or computes_in_float64(reference)
     for b in range(len(q)):
-        with np.errstate(over="ignore"):
+        with np.errstate(over="ignore", invalid="ignore"):
             d = ((q[b][:, None, :] - r[b][None, :, :]) ** 2).sum(-1)
             spread = float(np.ptp(np.concatenate([q[b], r[b]]), axis=0).max(initial=0))
         got = np.take_along_axis(d, idx[b], axis=1)
         want = np.sort(d, axis=1)[:, : int(k)]
-        assert_close(got, want, True, 0.0) if wide else assert_close(
-            got.astype(np.float32), want, False, spread**2, 3
-        )
+        if wide:
+            assert_close(got, want, True, 0.0)
+        else:
+            assert_close(got.astype(np.float32), want, False, square(spread), 3)
 
 
 # --------------------------------------------------------------------------------------------

@@ -257,3 +257,111 @@ def test_a_damaged_training_checkpoint_is_refused(tmp_path: Path) -> None:
     path.write_bytes(bytes(raw[:200]))
     with pytest.raises(mace.FormatError, match="checkpoint.pt: not a readable torch file"):
         _saves.load_checked(path)
+
+
+# --------------------------------------------------------------------------------------------
+# 2, 18: the array boundary: no silent narrowing, any byte order and tensor layout
+# --------------------------------------------------------------------------------------------
+
+
+def test_big_endian_float64_far_from_the_origin_gives_scipys_distances() -> None:
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    p = rng.random((1, 100, 3)) * 1e-3 + 1e6
+    q = rng.random((80, 3)) * 1e-3 + 1e6
+    d1, _ = cKDTree(q).query(p[0])
+    d2, _ = cKDTree(p[0]).query(q)
+    want = (d1**2).sum() + (d2**2).sum()
+    for dt in ("<f8", ">f8"):
+        got = mace.scoring.chamfer_k(p.astype(dt), q.astype(dt), k=1)
+        assert got.dtype == np.float64
+        assert got[0] == pytest.approx(want, rel=1e-9)
+        idx = mace.scoring.knn(p[0].astype(dt), q.astype(dt), k=1)[:, 0]
+        np.testing.assert_array_equal(idx, cKDTree(q).query(p[0])[1])
+    # a float64 target is not narrowed to the samples' float32 either
+    got = mace.scoring.chamfer_k(p.astype(np.float32), q, k=1)
+    assert got.dtype == np.float64
+
+
+def test_tensors_in_special_layouts_are_plain_data_or_refused_by_name() -> None:
+    cloud = torch.rand(1, 16, 3)
+    target = np.random.default_rng(1).random((8, 3)).astype(np.float32)
+    want = mace.scoring.chamfer_k(cloud, target, k=2)
+    for variant in (cloud.to_sparse(), (-cloud)._neg_view(), cloud.requires_grad_(True)):
+        assert torch.equal(mace.scoring.chamfer_k(variant, target, k=2), want)
+    with pytest.raises(InputError, match="^samples: expected a tensor with data"):
+        mace.scoring.chamfer_k(torch.empty(1, 16, 3, device="meta"), target, k=2)
+
+
+# --------------------------------------------------------------------------------------------
+# 6, 15: huge directions and targets, capsule pieces, obstacles
+# --------------------------------------------------------------------------------------------
+
+
+def test_a_huge_finger_direction_is_a_direction() -> None:
+    cloud = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 0.0]], np.float32)
+    a = mace.scoring.finger_contacts(cloud, [[1e300, 1e300, 0.0]], 0.1)
+    b = mace.scoring.finger_contacts(cloud, [[1.0, 1.0, 0.0]], 0.1)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_an_ik_target_beyond_float32_is_refused_not_made_infinite() -> None:
+    with pytest.raises(InputError, match=r"^target: expected coordinates within float32 range"):
+        mace.priors.load("panda-ik", target=(1e39, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("pieces", [2.5, -1, "2", 10**30])
+def test_capsule_pieces_are_named(pieces: Any) -> None:
+    with pytest.raises(InputError, match=r"^capsule_pieces\['panda_link1'\]: expected"):
+        mace.robots.Panda(capsule_pieces={"panda_link1": pieces})
+
+
+def test_obstacles_may_be_none_or_one_box_and_are_named_otherwise() -> None:
+    panda = mace.robots.Panda()
+    box = mace.scoring.Box(torch.tensor([0.5, 0.0, 0.3], requires_grad=True), (0.1, 0.1, 0.1))
+    assert mace.scoring.ArmChecker(panda, obstacles=None).obstacles == ()
+    assert mace.scoring.ArmChecker(panda, obstacles=box).obstacles == (box,)
+    with pytest.raises(InputError, match="^obstacles: expected Boxes"):
+        mace.scoring.ArmChecker(panda, obstacles=3)  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------------------------
+# 17: URDF files: every problem names the file and the field
+# --------------------------------------------------------------------------------------------
+
+GOOD_URDF = """<?xml version="1.0"?>
+<robot name="two">
+  <link name="base"/><link name="arm"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="arm"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize(
+    ("change", "says"),
+    [
+        (None, "cannot be read"),
+        (lambda t: t[:60], "not valid XML"),
+        (
+            lambda t: t.replace('xyz="0 0 0.1"', 'xyz="0 x 0.1"'),
+            "joint 'j1' origin xyz: expected 3",
+        ),
+        (lambda t: t.replace('xyz="0 0 0.1"', 'xyz="0 0.1"'), "joint 'j1' origin xyz: expected 3"),
+        (lambda t: t.replace('lower="-1"', 'lower="low"'), "joint 'j1' limit lower"),
+        (lambda t: t.replace('type="revolute"', 'type="spin"'), "unsupported type 'spin'"),
+        (lambda t: t.replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>'), "non-zero axis"),
+    ],
+)
+def test_urdf_problems_name_the_file(tmp_path: Path, change: Any, says: str) -> None:
+    path = tmp_path / "two.urdf"
+    if change is not None:
+        path.write_text(change(GOOD_URDF))
+    with pytest.raises(InputError, match=f"^urdf: {path}: ") as e:
+        mace.robots.UrdfRobot(path)
+    assert says in str(e.value)
+    (tmp_path / "ok.urdf").write_text(GOOD_URDF)
+    assert mace.robots.UrdfRobot(tmp_path / "ok.urdf").dof == 1

@@ -141,7 +141,7 @@ class ArmChecker:
     def __init__(
         self,
         robot: UrdfRobot,
-        obstacles: Iterable[Box] = (),
+        obstacles: Iterable[Box] | Box | None = (),
         floor: bool = True,
         self_collision: bool = True,
         margin: float = 0.0,
@@ -149,7 +149,16 @@ class ArmChecker:
     ) -> None:
         if not isinstance(robot, UrdfRobot):
             raise _validate.fail("robot", "a mace.robots robot", type(robot))
-        boxes = list(obstacles)
+        if obstacles is None:
+            obstacles = ()
+        elif isinstance(obstacles, Box):
+            obstacles = (obstacles,)
+        try:
+            boxes = list(obstacles)
+        except TypeError:
+            raise _validate.fail(
+                "obstacles", "Boxes (an iterable, one Box or None)", obstacles
+            ) from None
         for i, b in enumerate(boxes):
             if not isinstance(b, Box):
                 raise _validate.fail("obstacles", f"a Box as item {i}", b)

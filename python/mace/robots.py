@@ -283,7 +283,12 @@ class UrdfRobot:
         capsule_pieces: dict[str, int] | None = None,
     ) -> None:
         self.urdf_path = Path(urdf)
-        self.capsule_pieces: dict[str, int] = dict(capsule_pieces or {})
+        if capsule_pieces is not None and not isinstance(capsule_pieces, dict):
+            raise _validate.fail("capsule_pieces", "a dict of link name → pieces", capsule_pieces)
+        self.capsule_pieces: dict[str, int] = {
+            str(k): _validate.bounded_int(f"capsule_pieces[{k!r}]", x, 1, 64, "at most 64")
+            for k, x in (capsule_pieces or {}).items()
+        }
         base = _validate.vector("base_position", base_position)
         self.base_position: tuple[float, float, float] = (
             float(base[0]),

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from mace import _core, _validate
-from mace._arrays import _is_tensor, bool_array, cloud_pair, clouds, float_array
+from mace._arrays import _is_tensor, _plain_tensor, bool_array, cloud_pair, clouds, float_array
 from mace.collision import ArmCheck, ArmChecker, Box
 
 __all__ = [
@@ -193,7 +193,12 @@ def _directions(directions: Any) -> np.ndarray:
     d, _ = float_array(directions, "directions", dtype=np.dtype(np.float64))
     if d.ndim != 2 or d.shape[1] != 3:
         raise _validate.fail_shape("directions", "shape (F, 3)", d.shape)
-    return d
+    # any length: scaled by each row's largest component first, so that 1e300 or 1e-300
+    # neither overflows nor underflows when the core normalises
+    big = np.abs(d).max(axis=1, keepdims=True) if len(d) else np.ones((0, 1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scaled = np.where((big > 0) & np.isfinite(big), d / np.where(big > 0, big, 1.0), d)
+    return np.ascontiguousarray(scaled)
 
 
 def _radius(radius: Any) -> float:
@@ -213,7 +218,7 @@ def _k(k: Any, points: int, cloud: str) -> int:
 
 def _faces(faces: Any, n_vertices: int) -> np.ndarray:
     if _is_tensor(faces):
-        faces = faces.detach().cpu().numpy()
+        faces = _plain_tensor(faces, "faces").numpy()
     f = np.asarray(faces)
     if f.dtype.kind not in "iu":
         raise _validate.fail_dtype("faces", "an integer array", f.dtype)

@@ -275,7 +275,12 @@ class AutoregressiveIK(nn.Module):
 
     def set_target(self, target: Sequence[float] | np.ndarray | Tensor) -> AutoregressiveIK:
         """Condition ``sample(n)`` / ``log_prob(x)`` on ``target`` ``(cond_dim,)``; returns self."""
-        t = torch.from_numpy(_validate.vector("target", target, self.cond_dim).astype(np.float32))
+        t64 = _validate.vector("target", target, self.cond_dim)
+        if np.abs(t64).max(initial=0) > np.finfo(np.float32).max:
+            raise _validate.fail(
+                "target", "coordinates within float32 range (±3.4e38)", t64.tolist()
+            )
+        t = torch.from_numpy(t64.astype(np.float32))
         self.target.copy_(t.to(self.target.device))
         return self
 
