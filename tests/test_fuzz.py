@@ -19,6 +19,8 @@ Profiles (``tests/conftest.py``): ``default`` keeps CI's share short; ``long`` d
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import tempfile
 from pathlib import Path
@@ -563,12 +565,15 @@ def test_cli_user_errors(command: str, domain: str, flags: list[tuple[str, str]]
 
     old = signal.signal(signal.SIGALRM, hang)
     signal.alarm(30)
+    err = io.StringIO()
     try:
-        rc = cli.main(argv)
+        with contextlib.redirect_stderr(err):
+            rc = cli.main(argv)
     except SystemExit as e:  # argparse: a bad flag, choice or type
         rc = e.code
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
-    note(f"argv {argv} -> {rc}")
+    note(f"argv {argv} -> {rc}: {err.getvalue()!r}")
     assert rc == 2
+    assert len(err.getvalue().strip().splitlines()) == 1, err.getvalue()

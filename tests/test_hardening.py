@@ -160,12 +160,18 @@ def test_meta_and_nested_scores_are_refused_clearly() -> None:
         (["eval", "grasp", "--address", "127.0.0.1:1"], "--address: only with --executor ray"),
         (["train", "boxes", "--iterations", "-1"], "iterations: expected an integer ≥ 0"),
         (["infer", "completion", "--observation", "/nonexistent.ply"], "/nonexistent.ply"),
+        (["demo", "completion", "--stepz", "3"], "unrecognized arguments: --stepz 3"),
+        (["eval", "grasp", "--seeds", "x"], "argument --seeds: invalid int value: 'x'"),
     ],
 )
 def test_cli_user_errors_are_one_line_and_exit_2(
     argv: list[str], says: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert cli.main(argv) == 2
+    try:
+        rc = cli.main(argv)
+    except SystemExit as e:  # argparse's own errors
+        rc = e.code
+    assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0], err
 
@@ -282,6 +288,13 @@ def test_big_endian_float64_far_from_the_origin_gives_scipys_distances() -> None
     # a float64 target is not narrowed to the samples' float32 either
     got = mace.scoring.chamfer_k(p.astype(np.float32), q, k=1)
     assert got.dtype == np.float64
+
+
+@pytest.mark.parametrize("flag", ["no", 1, None])
+def test_one_sided_must_be_a_bool(flag: Any) -> None:
+    cloud = np.zeros((4, 3), np.float32)
+    with pytest.raises(InputError, match="^one_sided: expected True or False"):
+        mace.scoring.chamfer_k(cloud, cloud, k=1, one_sided=flag)
 
 
 def test_tensors_in_special_layouts_are_plain_data_or_refused_by_name() -> None:

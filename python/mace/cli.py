@@ -14,7 +14,7 @@ import importlib
 import shutil
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from mace import _validate as v
 from mace import domains
@@ -230,9 +230,17 @@ def _cmd_infer(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (``mace demo: error: ...``) and exit status 2,
+    like every other user error of the CLI (``mace <command> --help`` shows the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``mace`` argument parser."""
-    parser = argparse.ArgumentParser(prog="mace", description=__doc__)
+    parser = _Parser(prog="mace", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="run a whole inference on a shipped prior")
     ev = sub.add_parser("eval", help="evaluate every method on held-out observations")

@@ -73,6 +73,8 @@ def chamfer_k(
         if single and mask.ndim == 1:
             mask = mask[None]
     n, m = s.shape[1], t.shape[-2]
+    if not isinstance(one_sided, (bool, np.bool_)):
+        raise _validate.fail("one_sided", "True or False", one_sided)
     if one_sided or n <= m:
         k = _k(k, n, "sample cloud")
     else:
