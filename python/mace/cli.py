@@ -191,7 +191,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_eval(args: argparse.Namespace) -> int:
     d, _ = domains.get(args.domain).from_arguments(args, "eval")
     count = d.eval_seeds if args.seeds is None else v.positive_int("--seeds", args.seeds)
-    seeds = tuple(args.seed + i for i in range(count))
+    seed = v.nonneg_int("--seed", args.seed)
+    seeds = tuple(seed + i for i in range(count))
     executor = None
     if args.executor == "ray":
         from mace.executors import RayExecutor

@@ -195,12 +195,13 @@ def _directions(directions: Any) -> np.ndarray:
     d, _ = float_array(directions, "directions", dtype=np.dtype(np.float64))
     if d.ndim != 2 or d.shape[1] != 3:
         raise _validate.fail_shape("directions", "shape (F, 3)", d.shape)
-    # any length: scaled by each row's largest component first, so that 1e300 or 1e-300
-    # neither overflows nor underflows when the core normalises
+    # any length: a row whose norm would overflow or underflow (1e300, 1e-300) is scaled by
+    # its largest component first; the others are passed as they are (bit-identical results)
     big = np.abs(d).max(axis=1, keepdims=True) if len(d) else np.ones((0, 1))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scaled = np.where((big > 0) & np.isfinite(big), d / np.where(big > 0, big, 1.0), d)
-    return np.ascontiguousarray(scaled)
+    extreme = np.isfinite(big) & ((big > 1e150) | ((big < 1e-150) & (big > 0)))
+    if extreme.any():
+        d = np.where(extreme, d / np.where(extreme, big, 1.0), d)
+    return np.ascontiguousarray(d)
 
 
 def _radius(radius: Any) -> float:
