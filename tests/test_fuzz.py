@@ -82,7 +82,8 @@ def arrays(draw: Any, shape: Any) -> Any:
     if kind == "object":
         return arr.astype(object)
     if kind == "torch":
-        t = torch.from_numpy(np.ascontiguousarray(base.astype(np.float32)))
+        with np.errstate(over="ignore"):
+            t = torch.from_numpy(np.ascontiguousarray(base.astype(np.float32)))
         variant = draw(st.sampled_from(["plain", "grad", "double", "sparse", "neg", "t"]))
         if variant == "grad":
             return t.requires_grad_(True)

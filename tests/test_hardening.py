@@ -378,3 +378,12 @@ def test_urdf_problems_name_the_file(tmp_path: Path, change: Any, says: str) -> 
     assert says in str(e.value)
     (tmp_path / "ok.urdf").write_text(GOOD_URDF)
     assert mace.robots.UrdfRobot(tmp_path / "ok.urdf").dof == 1
+
+
+def test_numpy_scalars_are_numbers() -> None:
+    cloud = data.boxes(1, points=256)[0]
+    grasp = tasks.GraspTask(cloud, tau=np.float32(10.0), miss_cost=np.float32(1.0))
+    assert grasp.tau == pytest.approx(10.0)
+    reach = tasks.ReachTask(target=np.array([0.4, 0.0, 0.4], np.float32), margin=np.float32(0.01))
+    assert reach.checker.margin == pytest.approx(0.01)
+    assert tasks.CompletionTask(cloud[:100], tau=np.float64(0.1)).tau == pytest.approx(0.1)

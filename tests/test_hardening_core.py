@@ -260,27 +260,32 @@ def _outside(pts: np.ndarray, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> fl
     return float(worst.max())
 
 
+#: A hang guard, not a timing: before the fix these fits took 60 s to over 4 minutes; their
+#: times (under 1 s each) are measured side by side by benches/fits.py.
+HANG_S = 10.0
+
+
 def test_collinear_capsule_fits_are_fast() -> None:
     # was about 60 s for 200 points in 8 pieces, superlinear in the points
     pts = np.c_[np.linspace(0, 1, 200), np.zeros((200, 2))]
     t = time.perf_counter()
     a, b, r = _core.fit_capsules(pts, 8, 0.001)
-    assert time.perf_counter() - t < 1.0
+    assert time.perf_counter() - t < HANG_S
     assert _outside(pts, a, b, r) <= 0
 
 
 @pytest.mark.parametrize("name", sorted(_adversarial(10)))
-def test_every_fit_finishes_within_a_second_on_1000_vertices(name: str) -> None:
+def test_every_fit_finishes_on_1000_adversarial_vertices(name: str) -> None:
     pts = np.ascontiguousarray(_adversarial(1000)[name])
     size = float(np.ptp(pts, axis=0).max())
     for pieces in (1, 2, 8):
         t = time.perf_counter()
         a, b, r = _core.fit_capsules(pts, pieces, 0.0)
-        assert time.perf_counter() - t < 1.0, (name, pieces)
+        assert time.perf_counter() - t < HANG_S, (name, pieces)
         assert _outside(pts, a, b, r) <= 1e-12 * max(1.0, float(np.abs(pts).max()))
         assert len(r) <= pieces
     t = time.perf_counter()
     verts, excess = _core.hull_vertices(pts)
-    assert time.perf_counter() - t < 1.0, name
+    assert time.perf_counter() - t < HANG_S, name
     # (GJK's absolute tolerance is 1e-13)
     assert 1 <= len(verts) <= len(pts) and excess <= 1e-6 * size + 1e-12

@@ -171,7 +171,10 @@ def vector(name: str, value: Any, size: int = 3) -> np.ndarray:
 
         value = _plain_tensor(value, name).double().numpy()
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
+        if raw.dtype.kind not in "fiu":  # complex, bool, strings, objects: not coordinates
+            raise TypeError
+        arr = raw.astype(np.float64)
     except (TypeError, ValueError, OverflowError):
         raise fail(name, f"{size} finite numbers", value) from None
     if arr.shape != (size,) or not np.all(np.isfinite(arr)):

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from mace import _validate
+from mace._arrays import float_array
 from mace.errors import InputError
 
 #: Range of every edge length (x, y and z independently), uniform: ``[EDGE_MIN, EDGE_MAX]``.
@@ -232,8 +233,7 @@ def random_cut(
         raise _validate.fail("cloud", "a numpy array or torch tensor", type(cloud))
     if cloud.ndim != 2 or cloud.shape[1] != 3 or cloud.shape[0] < 5:
         raise _validate.fail_shape("cloud", "shape (N, 3) with N ≥ 5", cloud.shape)
-    pts = cloud.detach().cpu().numpy() if isinstance(cloud, torch.Tensor) else cloud
-    pts = np.asarray(pts, dtype=np.float64)
+    pts, _ = float_array(cloud, "cloud", dtype=np.dtype(np.float64))
     if not np.all(np.isfinite(pts)):
         raise InputError("cloud: contains NaN or inf")
     if not 0.0 < min_fraction < 1.0:
