@@ -14,7 +14,11 @@ from hypothesis import HealthCheck, settings
 # The fuzz suite's profiles (tests/test_fuzz.py): "default" keeps CI's share short, "long"
 # (pytest -m fuzz --hypothesis-profile=long) draws 10,000 cases per property.
 _QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much]
-settings.register_profile("default", max_examples=40, deadline=None, suppress_health_check=_QUIET)
+# default: the same 40 cases per property on every run (derandomized: CI never flakes on a
+# new draw); long: fresh random cases, 10,000 per property.
+settings.register_profile(
+    "default", max_examples=40, deadline=None, suppress_health_check=_QUIET, derandomize=True
+)
 settings.register_profile("long", max_examples=10_000, deadline=None, suppress_health_check=_QUIET)
 settings.load_profile("default")
 

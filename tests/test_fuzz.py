@@ -524,7 +524,10 @@ def test_tune_arguments(
         )  # fmt: skip
     except (*DOCUMENTED, mace.TuningError):
         return
-    assert len(r.history) <= steps
+    if method == "subset":  # the climb's draws, then `steps` fit steps
+        assert r.simulations is not None and r.simulations <= samples * -(-steps // 2)
+    else:
+        assert len(r.history) <= steps
 
 
 @given(st.one_of(st.text(max_size=12), st.sampled_from(["boxes", "airplanes", "panda-ik"]),

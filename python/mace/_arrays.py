@@ -92,9 +92,10 @@ def _float_for(dtype: np.dtype) -> np.dtype:
     return np.dtype(np.float32)
 
 
-def _plain_tensor(x: Any, arg: str) -> Any:
-    """A detached, dense, strided CPU tensor with its negative/conjugate bits resolved (what
-    ``.numpy()`` accepts); meta and nested tensors, which hold no plain data, are refused."""
+def _plain_tensor(x: Any, arg: str, cpu: bool = True) -> Any:
+    """A detached, dense, strided tensor (on the CPU unless ``cpu`` is False) with its
+    negative/conjugate bits resolved (what ``.numpy()`` accepts); meta and nested tensors,
+    which hold no plain data, are refused."""
     import torch
 
     if x.is_meta or x.device.type == "meta":
@@ -104,7 +105,7 @@ def _plain_tensor(x: Any, arg: str) -> Any:
     t = x.detach()
     if t.layout != torch.strided:
         t = t.to_dense()
-    if t.device.type != "cpu":
+    if cpu and t.device.type != "cpu":
         t = t.cpu()
     return t.resolve_conj().resolve_neg()
 

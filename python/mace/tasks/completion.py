@@ -39,13 +39,26 @@ from mace.data.boxes import Plane, random_cut
 from mace.scoring import chamfer_k
 
 
+def _native(a: np.ndarray, name: str) -> np.ndarray:
+    """A numpy cloud as torch takes it: float32/float64 in native byte order (big-endian
+    float64 stays float64), writable; complex, bool and object arrays are refused."""
+    from mace._arrays import float_array
+
+    arr, _ = float_array(a, name)
+    return np.require(arr, requirements=["C", "W"])
+
+
 def _as_points(x: Any) -> Tensor:
     """The (n, N, 3) points of a raw tensor / array or of an object with ``.points``."""
     pts = getattr(x, "points", x)
     if isinstance(pts, np.ndarray):
-        pts = torch.from_numpy(np.require(pts, requirements=["W"]))
+        pts = torch.from_numpy(_native(pts, "x"))
     if not isinstance(pts, Tensor):
         raise _validate.fail("x", "a tensor (n, N, 3) or an object with .points", type(x).__name__)
+    if pts.layout != torch.strided or pts.is_neg() or pts.is_meta or pts.is_nested:
+        from mace._arrays import _plain_tensor
+
+        pts = _plain_tensor(pts, "x", cpu=False)
     if pts.ndim == 2 and pts.shape[-1] == 3:
         pts = pts[None]
     if pts.ndim != 3 or pts.shape[-1] != 3:
@@ -98,7 +111,11 @@ class CompletionTask:
                 one_sided,
             )
         if isinstance(partial, np.ndarray):
-            partial = torch.from_numpy(np.require(partial, requirements=["C", "W"]))
+            partial = torch.from_numpy(_native(partial, "partial"))
+        elif isinstance(partial, Tensor):
+            from mace._arrays import _plain_tensor
+
+            partial = _plain_tensor(partial, "partial", cpu=False)
         if not isinstance(partial, Tensor):
             raise _validate.fail(
                 "partial", "a numpy array or torch tensor (M, 3)", type(partial).__name__

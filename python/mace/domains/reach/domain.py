@@ -216,6 +216,7 @@ class ReachDomain(Domain):
 
     def observations(self, n: int, seed: int = 0) -> list[Observation]:
         n = v.positive_int("n", n)
+        seed = v.nonneg_int("seed", seed)
         if n > len(self.scenes):
             raise v.fail("n", f"at most {len(self.scenes)} (the scenes {self.scenes})", n)
         out: list[Observation] = []
