@@ -897,7 +897,8 @@ class _Loop:
                     j = t % self.period
                     # --- draw and score (every `period` steps) ---------------------------
                     if j == 0:
-                        self._check_finite(t)
+                        if not on_cpu:  # on the CPU every step's loss is checked already
+                            self._check_finite(t)
                         ta = perf()
                         with torch.no_grad(), _torch_threads(draw_threads):
                             x = self.model.sample(self.samples)
