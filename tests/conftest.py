@@ -22,11 +22,11 @@ settings.register_profile(
 settings.register_profile("long", max_examples=10_000, deadline=None, suppress_health_check=_QUIET)
 settings.load_profile("default")
 
-RAY_TESTS = Path(__file__).resolve().parent / "ray"
+RAY_TESTS = Path(__file__).resolve().parent / "on_ray"
 
 
 def pytest_ignore_collect(collection_path: Path) -> bool | None:
-    """``tests/ray`` runs only inside the private network namespace that ``test_ray.py``
+    """``tests/on_ray`` runs only inside the private network namespace that ``test_ray.py``
     makes for it (``MACE_RAY_NETNS=1``), never in the default one."""
     if os.environ.get("MACE_RAY_NETNS") != "1" and collection_path.is_relative_to(RAY_TESTS):
         return True

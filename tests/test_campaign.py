@@ -1,5 +1,5 @@
 """``mace.tune_many`` and the restarts of ``mace.tune`` on the serial executor (the Ray
-executor has its own tests in ``tests/ray``, run by ``test_ray.py``), the thread-count API,
+executor has its own tests in ``tests/on_ray``, run by ``test_ray.py``), the thread-count API,
 and saves that survive: every sample kind, atomic writes, checksums."""
 
 from __future__ import annotations

@@ -1,11 +1,11 @@
-"""The Ray tests (``tests/ray``), each file run by pytest inside a private network namespace.
+"""The Ray tests (``tests/on_ray``), each file run by pytest inside a private network namespace.
 
 Ray in the default namespace talks over the machine's interface address and probes an
 outside resolver to find its IP. So every Ray test runs in a namespace made for it with
 ``unshare -n`` (``unshare -rn`` where user namespaces stand in for root) and only the
 loopback interface up; there Ray uses 127.0.0.1. By hand::
 
-    unshare -n sh -c 'ip link set lo up && MACE_RAY_NETNS=1 python -m pytest tests/ray'
+    unshare -n sh -c 'ip link set lo up && MACE_RAY_NETNS=1 python -m pytest tests/on_ray'
 
 Skipped, with the reason, where Ray is not installed (``pip install "mace[ray]"``) or no
 network namespace can be made; the serial path has its own tests (``test_campaign.py``).
@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).resolve().parent
-FILES = sorted(p.name for p in (HERE / "ray").glob("test_*.py"))
+FILES = sorted(p.name for p in (HERE / "on_ray").glob("test_*.py"))
 
 
 def _namespace_command() -> list[str] | None:
@@ -39,9 +39,16 @@ def _namespace_command() -> list[str] | None:
     return None
 
 
+def ray_installed() -> bool:
+    """Whether the real Ray package is importable: a module with a file of its own, not a
+    folder of the same name on ``sys.path`` read as a namespace package."""
+    spec = importlib.util.find_spec("ray")
+    return spec is not None and spec.origin is not None and spec.has_location
+
+
 @pytest.fixture(scope="module")
 def namespace() -> list[str]:
-    if importlib.util.find_spec("ray") is None:
+    if not ray_installed():
         pytest.skip("Ray is not installed: pip install 'mace[ray]'")
     prefix = _namespace_command()
     if prefix is None:
@@ -54,7 +61,7 @@ def test_ray_file_in_a_private_network_namespace(namespace: list[str], name: str
     env = dict(os.environ, MACE_RAY_NETNS="1", RAY_USAGE_STATS_ENABLED="0")
     inner = (
         f"ip link set lo up && exec {sys.executable} -m pytest -q -p no:cacheprovider "
-        f"-o addopts='' {HERE / 'ray' / name}"
+        f"-o addopts='' {HERE / 'on_ray' / name}"
     )
     run = subprocess.run(
         [*namespace, "sh", "-c", inner], env=env, capture_output=True, text=True, timeout=600

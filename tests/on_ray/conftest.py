@@ -1,6 +1,6 @@
 """The Ray tests: real Ray, started locally by a fixture and stopped after, on loopback only.
 
-Run them through ``tests/test_ray.py``, which starts ``pytest tests/ray/<file>`` inside a
+Run them through ``tests/test_ray.py``, which starts ``pytest tests/on_ray/<file>`` inside a
 private network namespace (``unshare -n``, loopback up) with ``MACE_RAY_NETNS=1``. Outside
 one, Ray would talk over the machine's interface and probe an outside resolver, so these
 tests refuse to start there (``tests/conftest.py`` does not even collect them).
@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 
 ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'mace[ray]'")
+if getattr(ray, "__file__", None) is None:  # a folder named ray on sys.path, not Ray
+    pytest.skip("Ray is not installed: pip install 'mace[ray]'", allow_module_level=True)
 
 HERE = Path(__file__).resolve().parent
 
