@@ -33,6 +33,18 @@ def pytest_ignore_collect(collection_path: Path) -> bool | None:
     return None
 
 
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]):  # type: ignore[no-untyped-def]
+    """With ``MACE_NO_SKIP=1`` (CI's run of the tests that need the extras) a skip is a
+    failure: an extra that CI installed must really be tested."""
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get("MACE_NO_SKIP") == "1" and report.skipped and not hasattr(report, "wasxfail"):
+        report.outcome = "failed"
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.longrepr = f"skipped under MACE_NO_SKIP=1: {reason}"
+
+
 def _ticks_during(call: Callable[[], object]) -> tuple[int, float]:
     """Run ``call`` while a Python thread ticks every millisecond.
 
