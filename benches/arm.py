@@ -36,6 +36,7 @@ from functools import partial
 import numpy as np
 
 import mace
+from mace._machine import machine_line
 from mace.baselines import damped_least_squares
 from mace.scoring import ArmChecker
 from mace.tasks import scenes
@@ -90,6 +91,7 @@ def near_target_sets(scene: scenes.Scene, n: int, seed: int) -> dict[str, np.nda
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="100k configurations instead of 1M")
     ap.add_argument("--repeat", type=int, default=3)

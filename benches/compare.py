@@ -22,6 +22,7 @@ from _timing import best_of, row
 
 import mace
 from mace import scoring
+from mace._machine import machine_line
 
 
 def torch_chamfer(s: np.ndarray, t: np.ndarray, k: int, one_sided: bool, chunk: int = 16):
@@ -62,6 +63,7 @@ def torch_knn1(q: np.ndarray, r: np.ndarray, chunk: int = 16):
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -24,6 +24,7 @@ from _timing import best_of, row
 
 import mace
 from mace import scoring
+from mace._machine import machine_line
 from mace.tasks.grasp import DEFAULT_FINGERS
 
 
@@ -52,6 +53,7 @@ def numpy_contacts(s: np.ndarray, d: np.ndarray, radius: float):
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

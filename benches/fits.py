@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from mace import _core
+from mace._machine import machine_line
 
 
 def inputs(n: int) -> dict[str, np.ndarray]:
@@ -42,6 +43,7 @@ def timed(fn, *args) -> float:
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--points", type=int, default=1000)
     n = p.parse_args().points

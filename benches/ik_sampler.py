@@ -24,6 +24,7 @@ from _timing import best_of
 
 import mace
 from mace import priors
+from mace._machine import machine_line
 from mace.domains.reach import SCHEDULES
 from mace.models import autoregressive
 from mace.tasks import ReachTask, scenes
@@ -39,6 +40,7 @@ def _time(model, native: bool, fn, repeat: int) -> float:
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     ap.add_argument("--box", action="store_true", help="also time the box scene's tuning")

@@ -15,6 +15,7 @@ import torch
 
 import mace
 from mace import domains
+from mace._machine import machine_line
 
 
 def _json(v: float) -> float | None:
@@ -22,6 +23,7 @@ def _json(v: float) -> float | None:
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenes", nargs="+", default=["box", "wall", "window"])
     ap.add_argument(

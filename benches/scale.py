@@ -28,6 +28,8 @@ import subprocess
 import sys
 import time
 
+from mace._machine import machine_line
+
 WORKERS = 2
 
 
@@ -43,6 +45,7 @@ def _in_namespace() -> int:
 
 
 def main() -> int:
+    print(f"machine: {machine_line()}")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--observations", type=int, default=8)
     p.add_argument("--steps", type=int, default=None, help="default: the schedule's")

@@ -26,6 +26,7 @@ from torch import Tensor
 
 import mace
 from mace import domains
+from mace._machine import machine_line
 from mace.domains import reach
 from mace.models import Gaussian
 
@@ -91,6 +92,7 @@ def best_of(repeats: int, run: object) -> dict[str, float]:
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--threads", type=int, default=2)

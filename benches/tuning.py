@@ -16,6 +16,7 @@ import torch
 
 import mace
 from mace import domains, tasks
+from mace._machine import machine_line
 
 PAPER_GPU_SECONDS = {"completion": 40.0, "grasp": 25.0}
 
@@ -77,6 +78,7 @@ def grasp(steps: int, fingers: str = "default") -> dict[str, float]:
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=4000, help="completion steps (seed: 4000)")
     ap.add_argument("--torch-steps", type=int, default=512, help="steps for the torch variant")

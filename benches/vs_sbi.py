@@ -82,6 +82,7 @@ import torch
 from torch import Tensor
 
 import mace
+from mace._machine import machine_line
 from mace.models import Gaussian
 from mace.tuning import warm_up
 
@@ -360,6 +361,7 @@ def bench(dim: int, args: argparse.Namespace, npe: bool) -> list[str]:
 
 
 def main() -> None:
+    print(f"machine: {machine_line()}")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dims", type=int, nargs="+", default=[2, 16])
     ap.add_argument("--budgets", type=int, nargs="+", default=[4000, 16000, 64000])
