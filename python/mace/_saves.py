@@ -14,18 +14,30 @@ The directory is written under a temporary sibling name and renamed into place, 
 that is interrupted leaves the previous save (or nothing) behind, never a mix; ``load``
 checks the checksums before it touches the model. Keys added since the first release are
 optional, so older saves still load.
+
+A save is read as hostile until checked: nothing named by a file is imported, evaluated or
+unpickled. ``result.json`` is read with a size bound (:data:`MAX_META_BYTES`), bounded
+nesting and integers (:mod:`mace._files`) and every field it has is type-checked; the names
+in its ``files`` mapping must be plain names inside the save folder, of regular files of at
+most :data:`MAX_FILE_BYTES` bytes each (checked before they are hashed); ``state.pt`` must be
+a torch zip archive (never a legacy pickle) and is read with ``weights_only=True``; sample
+types are rebuilt only from :data:`SAMPLE_TYPES`, mace's own. Every problem is a
+:class:`~mace.errors.FormatError` that names the file and the field.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib
+import io
 import json
 import os
+import re
 import shutil
+import stat
 import tempfile
 import uuid
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -34,6 +46,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from mace import _files
 from mace._core import __version__ as mace_version
 from mace.errors import FormatError, InputError
 
@@ -42,6 +55,16 @@ FORMAT_VERSION = 1
 STATE_FILE = "state.pt"
 HISTORY_FILE = "history.npz"
 META_FILE = "result.json"
+
+#: The largest ``state.pt`` / ``history.npz`` / training checkpoint / weights file read, and
+#: the most bytes any file listed in a save's ``files`` may have (checked before hashing).
+MAX_FILE_BYTES = 2 * 1024**3
+#: The largest ``result.json`` read.
+MAX_META_BYTES = 16 * 1024**2
+#: The most entries of a save's ``files`` mapping.
+MAX_LISTED_FILES = 16
+#: The most entries of a torch zip archive or of a ``history.npz``.
+MAX_ARCHIVE_ENTRIES = 1_000_000
 
 
 # --------------------------------------------------------------------------------------------
@@ -80,6 +103,7 @@ def write_dir(root: Path, marker: str, write: Callable[[Path], None]) -> Path:
 
 
 def sha256(path: Path) -> str:
+    """The SHA-256 of a file mace just wrote (files read from a save: :func:`hash_listed`)."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -87,18 +111,219 @@ def sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def verify_files(root: Path, files: dict[str, str]) -> None:
-    """Raise :class:`FormatError` when a file listed in ``files`` is missing or its
-    SHA-256 differs (a damaged file, or files of different saves)."""
+# --------------------------------------------------------------------------------------------
+# Reading files that are hostile until checked
+# --------------------------------------------------------------------------------------------
+
+
+def short(x: Any, limit: int = 80) -> str:
+    """``repr(x)`` cut to about ``limit`` characters (a message never quotes a whole file)."""
+    if isinstance(x, (dict, list, tuple)) and len(x) > limit:
+        return f"a {type(x).__name__} of {len(x)} entries"
+    text = repr(x)
+    return text if len(text) <= limit else text[: limit - 4] + " ..."
+
+
+def file_error(path: Path, problem: _files.FileProblem, field: str | None = None) -> FormatError:
+    """A :class:`FormatError` naming ``path`` (and ``field``) for a
+    :class:`~mace._files.FileProblem`; a path that does not exist is "missing"."""
+    where = f"{path}: {field}" if field else f"{path}"
+    if not field and not os.path.lexists(path):
+        return FormatError(f"{path}: missing", path=str(path))
+    return FormatError(f"{where}: expected {problem.expected}, got {problem.got}", path=str(path))
+
+
+def read_bytes(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of the regular file ``path`` (at most ``limit``); :class:`FormatError` for a
+    missing file, a directory, a FIFO, a device or a larger file (never blocks)."""
+    try:
+        return _files.read_regular(path, limit)
+    except _files.FileProblem as p:
+        raise file_error(path, p) from None
+
+
+def hash_listed(path: Path, limit: int = MAX_FILE_BYTES) -> str:
+    """The SHA-256 of a file a save lists: a regular file of at most ``limit`` bytes (checked
+    on the open descriptor before anything is read), read in blocks."""
+    try:
+        _files.check_regular(path, limit)
+    except _files.FileProblem as p:
+        raise file_error(path, p) from None
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as e:
+        raise FormatError(f"{path}: cannot be read ({e.strerror or e})", path=str(path)) from None
+    h = hashlib.sha256()
+    try:
+        st = os.fstat(fd)
+        if not (stat.S_ISREG(st.st_mode) and st.st_size <= limit):
+            raise FormatError(f"{path}: expected a regular file of at most {limit:,} bytes",
+                              path=str(path))  # fmt: skip
+        left = limit + 1
+        while left > 0:
+            block = os.read(fd, min(left, 1 << 20))
+            if not block:
+                break
+            h.update(block)
+            left -= len(block)
+        if left <= 0:
+            raise FormatError(f"{path}: grew past {limit:,} bytes while it was read",
+                              path=str(path))  # fmt: skip
+    except OSError as e:
+        raise FormatError(f"{path}: cannot be read ({e.strerror or e})", path=str(path)) from None
+    finally:
+        os.close(fd)
+    return h.hexdigest()
+
+
+_HEX64 = re.compile(r"[0-9a-f]{64}")
+
+
+def check_listed(files: Any, meta_file: Path) -> dict[str, str]:
+    """The ``files`` mapping of ``result.json``: at most :data:`MAX_LISTED_FILES` plain
+    file names (inside the save folder: no separators, no ``..``) → SHA-256 hex digests."""
+    if not isinstance(files, dict):
+        raise FormatError(f"{meta_file}: files: expected an object, got {short(files)}",
+                          path=str(meta_file))  # fmt: skip
+    if len(files) > MAX_LISTED_FILES:
+        raise FormatError(
+            f"{meta_file}: files: expected at most {MAX_LISTED_FILES} entries, got {len(files)}",
+            path=str(meta_file),
+        )
+    for name, digest in files.items():
+        if not _files.is_plain_name(name) or name == META_FILE:
+            raise FormatError(
+                f"{meta_file}: files: expected plain names of files inside the save folder, "
+                f"got {short(name)}",
+                path=str(meta_file),
+            )
+        if not isinstance(digest, str) or not _HEX64.fullmatch(digest):
+            raise FormatError(
+                f"{meta_file}: files[{name!r}]: expected a SHA-256 (64 hex digits), "
+                f"got {short(digest)}",
+                path=str(meta_file),
+            )
+    return dict(files)
+
+
+def verify_files(root: Path, files: dict[str, str], read: dict[str, bytes] | None = None) -> None:
+    """Raise :class:`FormatError` when a file listed in ``files`` (checked by
+    :func:`check_listed`) is missing, not a regular file, larger than
+    :data:`MAX_FILE_BYTES`, or its SHA-256 differs (a damaged file, or files of different
+    saves). ``read`` holds the bytes of files already read (hashed, not read again)."""
+    read = read or {}
     for name, digest in files.items():
         f = root / name
-        if not f.is_file():
-            raise FormatError(f"{f}: missing (the save lists it)", path=str(f))
-        if sha256(f) != digest:
+        data = read.get(name)
+        actual = hashlib.sha256(data).hexdigest() if data is not None else hash_listed(f)
+        if actual != digest:
             raise FormatError(
                 f"{f}: checksum mismatch: the file is damaged or comes from another save",
                 path=str(f),
             )
+
+
+def _unpickler_reason(e: BaseException) -> str:
+    """Why torch's safe unpickler refused a file, without its advice to load it unsafely."""
+    text = str(e)
+    if "not in the zipfile format" in text:
+        return "a legacy (pre-zip) torch file, which mace does not read"
+    m = re.search(r"(?:GLOBAL|global:?)\s+([\w.]+)", text)
+    if m:
+        return f"it names the Python object {m.group(1)[:100]}, which is never loaded"
+    return "it holds objects other than tensors and plain containers"
+
+
+def _reason(e: BaseException) -> str:
+    import pickle
+
+    text = str(e)
+    if isinstance(e, pickle.UnpicklingError) or "weights_only" in text:
+        return _unpickler_reason(e)
+    first = text.strip().splitlines()[0][:200] if text.strip() else ""
+    return f"{type(e).__name__}: {first}" if first else type(e).__name__
+
+
+def torch_from_bytes(data: bytes, path: Path, map_location: Any = "cpu") -> Any:
+    """What ``torch.load(weights_only=True)`` reads from ``data`` (the bytes of ``path``):
+    only a torch zip archive of stored (uncompressed) entries, so the tensors take no more
+    memory than the file; legacy and raw pickles are refused before torch sees them."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            infos = z.infolist()
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError):
+        raise FormatError(
+            f"{path}: not a readable torch file (not a torch zip archive: legacy and pickled "
+            "files are not read)",
+            path=str(path),
+        ) from None
+    if len(infos) > MAX_ARCHIVE_ENTRIES or any(
+        i.compress_type != zipfile.ZIP_STORED or i.file_size > len(data) for i in infos
+    ):
+        raise FormatError(
+            f"{path}: not a readable torch file (compressed or oversized archive entries)",
+            path=str(path),
+        )
+    try:
+        return torch.load(io.BytesIO(data), map_location=map_location, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any failure to read means a damaged file
+        reason = _reason(e)
+    raise FormatError(f"{path}: not a readable torch file ({reason})", path=str(path))
+
+
+def load_torch(path: str | os.PathLike[str], map_location: Any = "cpu",
+               limit: int = MAX_FILE_BYTES) -> Any:  # fmt: skip
+    """``torch.load(path, weights_only=True)`` of a regular file of at most ``limit`` bytes;
+    :class:`FormatError` naming the file for anything else (see :func:`torch_from_bytes`)."""
+    path = Path(path)
+    return torch_from_bytes(read_bytes(path, limit), path, map_location)
+
+
+def _npy_header(f: Any) -> tuple[tuple[int, ...], np.dtype]:
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+    else:
+        raise ValueError(f"npy format version {version}")
+    return tuple(shape), dtype
+
+
+def history_from_bytes(data: bytes, path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The arrays of a ``history.npz`` (the bytes of ``path``): only ``columns``, stored
+    (uncompressed, as ``np.savez`` writes them), each a 1-D array of booleans or numbers whose
+    size fits its entry (checked on the header before anything is allocated); no pickles."""
+    out: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            infos = z.infolist()
+            if len(infos) > len(columns):
+                raise ValueError(f"{len(infos)} entries")
+            for info in infos:
+                name = info.filename.removesuffix(".npy")
+                if name not in columns or info.filename != f"{name}.npy" or name in out:
+                    raise ValueError(f"an unexpected entry {info.filename[:60]!r}")
+                if info.compress_type != zipfile.ZIP_STORED or info.file_size > len(data):
+                    raise ValueError(f"a compressed or oversized entry {name}")
+                with z.open(info) as f:
+                    shape, dtype = _npy_header(f)
+                    if dtype.kind not in "biuf" or dtype.hasobject or len(shape) != 1:
+                        raise ValueError(f"{name}: a {dtype} array of shape {shape}")
+                    if shape[0] * dtype.itemsize > info.file_size:
+                        raise ValueError(f"{name}: more data than the entry holds")
+                with z.open(info) as f:
+                    arr = np.lib.format.read_array(f, allow_pickle=False)
+                out[name] = arr
+    except FormatError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError,
+            TypeError, KeyError, RuntimeError, NotImplementedError) as e:  # fmt: skip
+        raise FormatError(
+            f"{path}: not a readable history ({str(e)[:200] or type(e).__name__})", path=str(path)
+        ) from None
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -174,14 +399,9 @@ def save_checked(path: Path, state: dict[str, Any]) -> None:
 def load_checked(path: Path, map_location: Any = "cpu") -> dict[str, Any]:
     """A dict written by :func:`save_checked` (or by ``torch.save`` without a checksum, as
     older files are), verified; :class:`FormatError` naming ``path`` when it is missing,
-    not a torch file, not a dict, or its content differs from its checksum."""
-    if not path.is_file():
-        raise FormatError(f"{path}: missing", path=str(path))
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any failure to read means a damaged file
-        raise FormatError(f"{path}: not a readable torch file ({type(e).__name__}: {e})",
-                          path=str(path)) from e  # fmt: skip
+    not a regular file, larger than :data:`MAX_FILE_BYTES`, not a torch zip archive of
+    tensors and plain containers, not a dict, or its content differs from its checksum."""
+    payload = load_torch(path, map_location)
     if not isinstance(payload, dict):
         raise FormatError(f"{path}: expected a dict, got {type(payload).__name__}", path=str(path))
     checksum = payload.pop("checksum", None)
@@ -198,16 +418,59 @@ def load_checked(path: Path, map_location: Any = "cpu") -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
+def _latent_samples(fields: dict[str, Tensor], path: str, field: str) -> Any:
+    from mace.models.vae import LatentSamples
+
+    points, z = fields.get("points"), fields.get("z")
+    extra = sorted(set(fields) - {"points", "z"})
+    if extra or points is None or z is None:
+        raise FormatError(
+            f"{path}: {field}: expected the fields points and z of LatentSamples, got "
+            f"{sorted(fields)[:8]}",
+            path=path,
+        )
+    if points.ndim != 3 or points.shape[-1] != 3 or not points.is_floating_point():
+        raise FormatError(
+            f"{path}: {field}.points: expected a float tensor of shape (n, N, 3), got "
+            f"{points.dtype} {tuple(points.shape)}",
+            path=path,
+        )
+    if z.ndim != 2 or z.shape[0] != points.shape[0] or not z.is_floating_point():
+        raise FormatError(
+            f"{path}: {field}.z: expected a float tensor of shape ({points.shape[0]}, D), got "
+            f"{z.dtype} {tuple(z.shape)}",
+            path=path,
+        )
+    return LatentSamples(points, z)
+
+
+#: The dataclass sample types a save may hold, by the kind string written for them (the
+#: format_version 1 spelling ``dataclass:<module>:<qualname>``) → the function that rebuilds
+#: one from its tensor fields. Nothing outside this table is rebuilt: the module a save names
+#: is never imported. Other batch objects are saved as their scores only.
+SAMPLE_TYPES: dict[str, Callable[[dict[str, Tensor], str, str], Any]] = {
+    "dataclass:mace.models.vae:LatentSamples": _latent_samples,
+}
+
+
+def _plain_tensor(t: Any) -> bool:
+    return isinstance(t, Tensor) and t.layout == torch.strided and t.ndim >= 1
+
+
 def pack_samples(x: Any) -> tuple[str | None, Any]:
     """``(kind, tensors)`` of a batch of samples, or ``(None, None)`` when it cannot be
-    saved without pickling code. A dataclass is saved as its tensor fields (after its own
-    ``detach()`` when it has one, which drops caches); its other fields get their defaults
-    on load."""
+    saved without pickling code: a tensor, or a dataclass of :data:`SAMPLE_TYPES`, saved as
+    its tensor fields (after its own ``detach()``, which drops caches); its other fields get
+    their defaults on load."""
     if x is None:
         return None, None
     if isinstance(x, Tensor):
         return "tensor", x.detach().cpu().clone()
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        cls = type(x)
+        kind = f"dataclass:{cls.__module__}:{cls.__qualname__}"
+        if kind not in SAMPLE_TYPES:
+            return None, None
         detach = getattr(x, "detach", None)
         if callable(detach):
             x = detach()
@@ -216,35 +479,45 @@ def pack_samples(x: Any) -> tuple[str | None, Any]:
             for f in dataclasses.fields(x)
             if f.init and isinstance(getattr(x, f.name), Tensor)
         }
-        cls = type(x)
-        return f"dataclass:{cls.__module__}:{cls.__qualname__}", fields
+        return kind, fields
     return None, None
 
 
-def unpack_samples(kind: str | None, tensors: Any, where: str) -> Any:
+def unpack_samples(
+    kind: Any, tensors: Any, state_file: str, meta_file: str = META_FILE, field: str = "samples"
+) -> Any:
+    """The samples packed by :func:`pack_samples` (None for the kind None): ``kind`` comes
+    from ``meta_file``'s ``field``, ``tensors`` from ``state_file``. Only ``"tensor"`` and
+    the kinds of :data:`SAMPLE_TYPES`; anything else is a :class:`FormatError`, and nothing
+    is imported."""
     if kind is None:
         return None
     if kind == "tensor":
-        if not isinstance(tensors, Tensor):
-            raise FormatError(f"{where}: expected a tensor of samples")
+        if not _plain_tensor(tensors):
+            raise FormatError(
+                f"{state_file}: {field}: expected a tensor of samples (at least 1-D), got "
+                f"{type(tensors).__name__}",
+                path=state_file,
+            )
         return tensors
-    if not kind.startswith("dataclass:") or kind.count(":") != 2:
-        raise FormatError(f"{where}: unknown kind of samples {kind!r}")
-    _, module, qualname = kind.split(":")
-    try:
-        obj: Any = importlib.import_module(module)
-        for part in qualname.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError) as e:
-        raise FormatError(f"{where}: the sample type {module}.{qualname} cannot be imported") from e
-    if not (isinstance(obj, type) and dataclasses.is_dataclass(obj)):
-        raise FormatError(f"{where}: {module}.{qualname} is not a dataclass")
-    if not isinstance(tensors, dict) or not all(isinstance(t, Tensor) for t in tensors.values()):
-        raise FormatError(f"{where}: expected {{field: tensor}} for {qualname}")
-    try:
-        return obj(**tensors)
-    except (TypeError, ValueError) as e:
-        raise FormatError(f"{where}: cannot rebuild {qualname}: {e}") from e
+    rebuild = SAMPLE_TYPES.get(kind) if isinstance(kind, str) else None
+    if rebuild is None:
+        known = ", ".join(repr(k) for k in ("tensor", *SAMPLE_TYPES))
+        raise FormatError(
+            f"{meta_file}: {field}: expected one of {known}, got {short(kind)} (mace rebuilds "
+            "only its own sample types and never imports a module a save names)",
+            path=meta_file,
+        )
+    if (
+        not isinstance(tensors, dict)
+        or not tensors
+        or not all(isinstance(k, str) and _plain_tensor(t) for k, t in tensors.items())
+    ):
+        raise FormatError(
+            f"{state_file}: {field}: expected {{field: tensor}}, got {type(tensors).__name__}",
+            path=state_file,
+        )
+    return rebuild(tensors, state_file, field)
 
 
 # --------------------------------------------------------------------------------------------
@@ -434,7 +707,9 @@ _META_TYPES: dict[str, tuple[type, ...]] = {
     "model_state": (str,),
 }
 _OPTIONAL_META_TYPES: dict[str, tuple[type, ...]] = {
+    "mace_version": (str,),
     "model_state_partial": (bool,),
+    "model_class": (str,),
     "best_keep": (int,),
     "best_samples_saved": (bool,),
     "best_samples_kind": (str, type(None)),
@@ -444,14 +719,34 @@ _OPTIONAL_META_TYPES: dict[str, tuple[type, ...]] = {
     "files": (dict,),
     "checksum": (str,),
 }
+#: The fields of ``result.json``'s ``subset`` object, with their JSON types.
+_SUBSET_TYPES: dict[str, tuple[type, ...]] = {
+    "levels": (list,),
+    "reached": (bool, type(None)),
+    "message": (str,),
+    "simulations": (int, type(None)),
+    "probability": (int, float, type(None)),
+    "population_kind": (str, type(None)),
+}
+#: The methods a saved run may name (:data:`mace.tuning.Method`).
+_METHODS = ("mace", "is", "best", "subset")
+
+
+def _fits(x: Any, types: tuple[type, ...]) -> bool:
+    """``isinstance`` where a bool is not an int (JSON true is no number)."""
+    return isinstance(x, types) and (bool in types or not isinstance(x, bool))
+
+
+def _names(types: tuple[type, ...]) -> str:
+    words = {"str": "a string", "dict": "an object", "list": "a list", "bool": "true/false",
+             "int": "an integer", "float": "a number", "NoneType": "null"}  # fmt: skip
+    return " or ".join(words.get(t.__name__, t.__name__) for t in types)
 
 
 def _check_meta(meta: dict[str, Any], file: Path) -> None:
-    def bad(key: str, what: str) -> FormatError:
-        return FormatError(f"{file}: {key}: expected {what}, got {meta.get(key)!r}", path=str(file))
-
-    def fits(x: Any, types: tuple[type, ...]) -> bool:
-        return isinstance(x, types) and (bool in types or not isinstance(x, bool))
+    def bad(key: str, what: str, got: Any = None) -> FormatError:
+        got = meta.get(key) if got is None else got
+        return FormatError(f"{file}: {key}: expected {what}, got {short(got)}", path=str(file))
 
     if "checksum" in meta and meta["checksum"] != meta_checksum(meta):
         raise FormatError(
@@ -461,32 +756,105 @@ def _check_meta(meta: dict[str, Any], file: Path) -> None:
         if key not in meta:
             raise FormatError(f"{file}: {key}: missing", path=str(file))
     for key, types in (_META_TYPES | _OPTIONAL_META_TYPES).items():
-        if key in meta and not fits(meta[key], types):
-            raise bad(key, " or ".join(t.__name__ for t in types))
-    if not all(fits(x, (int, float)) for x in meta["timings"].values()):
+        if key in meta and not _fits(meta[key], types):
+            raise bad(key, _names(types))
+    if meta["method"] not in _METHODS:
+        raise bad("method", " or ".join(repr(m) for m in _METHODS))
+    if not all(_fits(x, (int, float)) for x in meta["timings"].values()):
         raise bad("timings", "numbers")
     if meta["model_state"] not in ("state_dict", "tunable_parameters"):
         raise bad("model_state", "'state_dict' or 'tunable_parameters'")
+    if "best_keep" in meta and meta["best_keep"] < 1:
+        raise bad("best_keep", "an integer ≥ 1")
+    for i, run in enumerate(meta.get("restarts") or []):
+        if not isinstance(run, dict):
+            raise bad(f"restarts[{i}]", "an object", run)
+    sub = meta.get("subset")
+    if sub is not None:
+        for key, types in _SUBSET_TYPES.items():
+            if key in sub and not _fits(sub[key], types):
+                raise bad(f"subset.{key}", _names(types), sub[key])
+        if not all(_fits(x, (int, float)) for x in sub.get("levels", [])):
+            raise bad("subset.levels", "a list of numbers", sub["levels"])
 
 
 def _read_meta(root: Path) -> dict[str, Any]:
     meta_file = root / META_FILE
-    if not meta_file.is_file():
-        raise FormatError(f"path: {str(root)!r} holds no saved TuneResult ({META_FILE})")
+    if not os.path.lexists(meta_file):
+        raise FormatError(f"path: {str(root)!r} holds no saved TuneResult ({META_FILE})",
+                          path=str(meta_file))  # fmt: skip
     try:
-        meta = json.loads(meta_file.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise FormatError(f"{meta_file}: not valid JSON ({e})", path=str(meta_file)) from e
-    if not isinstance(meta, dict):
-        raise FormatError(f"{meta_file}: expected a JSON object", path=str(meta_file))
-    version = meta.get("format_version")
-    if version != FORMAT_VERSION:
+        text = _files.read_text(meta_file, MAX_META_BYTES)
+    except _files.FileProblem as p:
+        raise file_error(meta_file, p) from None
+    try:
+        meta = _files.parse_json(text)
+    except _files.FileProblem as p:
         raise FormatError(
-            f"path: {str(root)!r} has format_version {version!r}; this mace reads {FORMAT_VERSION}",
+            f"{meta_file}: not valid JSON: expected {p.expected}, got {p.got}", path=str(meta_file)
+        ) from None
+    if not isinstance(meta, dict):
+        raise FormatError(f"{meta_file}: expected a JSON object, got {type(meta).__name__}",
+                          path=str(meta_file))  # fmt: skip
+    version = meta.get("format_version")
+    if not _fits(version, (int,)) or version != FORMAT_VERSION:
+        raise FormatError(
+            f"path: {str(root)!r} has format_version {short(version)}; this mace reads "
+            f"{FORMAT_VERSION}",
             path=str(meta_file),
         )
     _check_meta(meta, meta_file)
     return meta
+
+
+def _scores(state: dict[str, Any], key: str, file: Path, n: int | None) -> Tensor:
+    t = state.get(key)
+    if not (_plain_tensor(t) and t.ndim == 1 and (t.is_floating_point() or len(t) == 0)):
+        got = f"{t.dtype} {tuple(t.shape)}" if isinstance(t, Tensor) else type(t).__name__
+        raise FormatError(f"{file}: {key}: expected a 1-D float tensor, got {got}", path=str(file))
+    if n is not None and len(t) != n:
+        raise FormatError(
+            f"{file}: {key}: expected {n} scores, one per saved sample, got {len(t)}",
+            path=str(file),
+        )
+    return t
+
+
+def _samples_kind(
+    kind: Any, saved: Any, key: str, state: dict[str, Any], state_file: Path, meta_file: Path,
+    field: str,
+) -> Any:  # fmt: skip
+    """The kind of the samples under ``state[key]``, consistent with what the state holds."""
+    if kind is None and saved is True:
+        kind = "tensor"  # saves before the kinds were recorded
+    if kind is None and key in state:
+        raise FormatError(
+            f"{meta_file}: {field}: expected the kind of the samples {state_file.name} holds "
+            f"({key}), got null",
+            path=str(meta_file),
+        )
+    if kind is not None and key not in state:
+        raise FormatError(
+            f"{state_file}: {key}: missing ({meta_file.name} says {field} {short(kind)})",
+            path=str(state_file),
+        )
+    return kind
+
+
+def _read_state(data: bytes, state_file: Path, kind: str) -> dict[str, Any]:
+    state = torch_from_bytes(data, state_file)
+    if not isinstance(state, dict):
+        raise FormatError(f"{state_file}: expected a dict, got {type(state).__name__}",
+                          path=str(state_file))  # fmt: skip
+    tensors = state.get("model")
+    if not isinstance(tensors, dict) or not all(isinstance(k, str) for k in tensors):
+        raise FormatError(
+            f"{state_file}: model: expected a dict of name → tensor, got {type(tensors).__name__}",
+            path=str(state_file),
+        )
+    if kind == "tunable_parameters" and not all(isinstance(t, Tensor) for t in tensors.values()):
+        raise FormatError(f"{state_file}: model: expected tensors", path=str(state_file))
+    return state
 
 
 def load_result(cls: type, path: str | os.PathLike[str], model: Any) -> Any:
@@ -496,43 +864,49 @@ def load_result(cls: type, path: str | os.PathLike[str], model: Any) -> Any:
 
     root = Path(path)
     meta = _read_meta(root)
-    meta_file = root / META_FILE
-    files = meta.get("files")
-    if files is not None:
-        if not isinstance(files, dict):
-            raise FormatError(f"{meta_file}: files: expected an object", path=str(meta_file))
-        verify_files(root, files)
+    meta_file, state_file, history_file = root / META_FILE, root / STATE_FILE, root / HISTORY_FILE
+    files = check_listed(meta["files"], meta_file) if "files" in meta else {}
+    read = {STATE_FILE: read_bytes(state_file), HISTORY_FILE: read_bytes(history_file)}
+    verify_files(root, files, read)
+    kind = meta["model_state"]
+    state = _read_state(read[STATE_FILE], state_file, kind)
+    columns = history_from_bytes(read[HISTORY_FILE], history_file, History.COLUMNS)
     try:
-        state = torch.load(root / STATE_FILE, map_location="cpu", weights_only=True)
-        with np.load(root / HISTORY_FILE, allow_pickle=False) as npz:
-            history = History(**{name: npz[name] for name in History.COLUMNS if name in npz})
-        method = str(meta["method"])
-        config = dict(meta["config"])
-        timings = {k: float(v) for k, v in meta["timings"].items()}
-        flags = bool(meta["interrupted"]), bool(meta["stopped_early"])
-        kind = meta["model_state"]
-        keep = int(meta.get("best_keep", 1))
-        tensors = state["model"]
-        best_scores = state["best_scores"]
-    except FormatError:
-        raise
-    except (OSError, RuntimeError, EOFError, KeyError, TypeError, ValueError) as e:
-        raise FormatError(f"path: {str(root)!r}: damaged save ({type(e).__name__}: {e})") from e
-    sample_kind = meta.get("best_samples_kind")
-    if sample_kind is None and meta.get("best_samples_saved"):
-        sample_kind = "tensor"  # saves before the kinds were recorded
-    samples = unpack_samples(sample_kind, state.get("best_samples"), str(root / STATE_FILE))
+        history = History(**columns)
+    except (InputError, TypeError, ValueError) as e:
+        raise FormatError(f"{history_file}: not a readable history ({e})",
+                          path=str(history_file)) from None  # fmt: skip
+    method = meta["method"]
+    config = dict(meta["config"])
+    timings = {k: float(v) for k, v in meta["timings"].items()}
+    flags = meta["interrupted"], meta["stopped_early"]
+    keep = meta.get("best_keep", 1)
+    tensors = state["model"]
+
+    sample_kind = _samples_kind(
+        meta.get("best_samples_kind"), meta.get("best_samples_saved"), "best_samples", state,
+        state_file, meta_file, "best_samples_kind",
+    )  # fmt: skip
+    samples = unpack_samples(
+        sample_kind, state.get("best_samples"), str(state_file), str(meta_file), "best_samples"
+    )
+    n = None if samples is None else len(samples)
+    best_scores = _scores(state, "best_scores", state_file, n)
     subset: dict[str, Any] | None = None
     sub = meta.get("subset")
     if method == "subset" and isinstance(sub, dict):
         subset = {k: sub.get(k) for k in ("levels", "reached", "message", "simulations",
                                           "probability")}  # fmt: skip
+        pop_kind = _samples_kind(
+            sub.get("population_kind"), None, "population", state, state_file, meta_file,
+            "subset.population_kind",
+        )  # fmt: skip
         pop = unpack_samples(
-            sub.get("population_kind"), state.get("population"), str(root / STATE_FILE)
+            pop_kind, state.get("population"), str(state_file), str(meta_file), "population"
         )
         if pop is not None:
-            subset["population"] = (pop, state["population_scores"])
-    partial = bool(meta.get("model_state_partial", False))
+            subset["population"] = (pop, _scores(state, "population_scores", state_file, len(pop)))
+    partial = meta.get("model_state_partial", False)
     check_model(model, kind, tensors, partial)
     restore_model(model, kind, tensors, partial)
     buffer = _BestBuffer(keep)
