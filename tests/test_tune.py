@@ -408,18 +408,20 @@ def test_a_model_that_breaks_the_protocol_at_runtime_is_reported() -> None:
         def sample(self, n: int) -> Tensor:
             return super().sample(n - 1)
 
-    with pytest.raises(InputError, match=r"^model: sample\(16\) returned 15"):
+    with pytest.raises(
+        InputError, match=r"^model\.sample: expected 16 samples .*, got 15 at step 0"
+    ):
         mace.tune(WrongCount(2), GaussianScore(), **FAST)
 
     class SummedLogProb(Gaussian):
         def log_prob(self, x: Tensor) -> Tensor:
             return super().log_prob(x).sum()
 
-    with pytest.raises(InputError, match=r"^model: log_prob must return a tensor of shape \(2,\)"):
+    with pytest.raises(InputError, match=r"^model\.log_prob: expected a .*tensor of shape \(2,\)"):
         mace.tune(SummedLogProb(2), GaussianScore(), **FAST)
 
     frozen = Gaussian(2).requires_grad_(False)
-    with pytest.raises(InputError, match=r"^model: .*requires_grad"):
+    with pytest.raises(InputError, match=r"^model\.tunable_parameters: .*requires_grad=False"):
         mace.tune(frozen, GaussianScore(), **FAST)
 
 

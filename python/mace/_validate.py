@@ -21,6 +21,7 @@ from mace.errors import InputError
 __all__ = [
     "bounded_int",
     "choice",
+    "describe",
     "fail",
     "fail_dtype",
     "fail_shape",
@@ -29,6 +30,7 @@ __all__ = [
     "nonneg_int",
     "nonneg_real",
     "positive_int",
+    "positive_int_at_most",
     "positive_real",
     "real_in",
     "seed",
@@ -52,6 +54,33 @@ def fail_shape(name: str, expected: str, shape: Any) -> InputError:
 def fail_dtype(name: str, expected: str, dtype: Any) -> InputError:
     """The error ``"<name>: expected <expected>, got dtype <dtype>"`` (to ``raise``)."""
     return InputError(f"{name}: expected {expected}, got dtype {dtype}")
+
+
+def describe(value: Any) -> str:
+    """A short description of what a callback returned, for the "got …" of a message:
+    ``"list of length 3"``, ``"numpy.ndarray of shape (4, 2)"``, ``"float 0.5"``,
+    ``"tensor of shape (4,)"``, ``"None"``, or the type's name."""
+    if value is None:
+        return "None"
+    if "torch" in sys.modules and isinstance(value, sys.modules["torch"].Tensor):
+        return f"tensor of shape {tuple(value.shape)}"
+    if isinstance(value, np.ndarray):
+        return f"numpy.ndarray of shape {value.shape}"
+    if isinstance(value, np.generic):
+        return f"numpy.{type(value).__name__} {value!r}"
+    if isinstance(value, (bool, numbers.Number)):
+        return f"{type(value).__name__} {value!r}"
+    if isinstance(value, (list, tuple, dict, set, frozenset, str, bytes)):
+        return f"{type(value).__name__} of length {len(value)}"
+    return type(value).__name__
+
+
+def positive_int_at_most(name: str, value: Any, hi: int, what: str = "a positive int") -> int:
+    """``value`` as an ``int`` in ``[1, hi]`` (any integral type; bools refused), refused as
+    ``"<name>: expected <what> ≤ <hi>, got <value>"`` — one wording for both ends."""
+    if not _is_int(value) or not 1 <= value <= hi:
+        raise fail(name, f"{what} ≤ {hi}", value)
+    return int(value)
 
 
 def _is_int(value: Any) -> bool:

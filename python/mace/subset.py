@@ -45,12 +45,17 @@ from torch import Tensor
 from mace import _validate
 from mace._diagnostics import Diagnostics
 from mace.tuning import (
+    MAX_SAMPLES,
     History,
     _adam,
     _as_scores,
     _BestBuffer,
+    _check_draw,
+    _check_fused_loss,
+    _check_graph,
     _check_length,
     _check_log_prob,
+    _check_reached,
     _concat,
     _derived_seed,
     _index_stream,
@@ -59,13 +64,25 @@ from mace.tuning import (
     divergence,
 )
 
-__all__ = ["STALL_TOL", "TARGET_ACCEPTANCE", "Subset", "has_noise_map"]
+__all__ = [
+    "MAX_NOISE",
+    "MAX_NOISE_DIM",
+    "STALL_TOL",
+    "TARGET_ACCEPTANCE",
+    "Subset",
+    "has_noise_map",
+]
 
 #: pCN acceptance rate that β is adapted towards.
 TARGET_ACCEPTANCE = 0.3
 #: A level that rises by less than this, twice in a row, has stalled.
 STALL_TOL = 1e-3
 _BETA_RANGE = (0.01, 1.0)
+#: The largest ``noise_dim`` a model may declare.
+MAX_NOISE_DIM = 10**6
+#: The most noise coordinates of one population, ``samples · noise_dim`` (like
+#: :data:`mace.tuning.MAX_SAMPLES`, a bound on what is allocated before anything is checked).
+MAX_NOISE = MAX_SAMPLES
 
 
 def has_noise_map(model: Any) -> bool:
@@ -73,6 +90,21 @@ def has_noise_map(model: Any) -> bool:
     return callable(getattr(model, "sample_from_noise", None)) and isinstance(
         getattr(model, "noise_dim", None), int
     )
+
+
+def noise_dim(model: Any, samples: int) -> int:
+    """``model.noise_dim``, checked: a positive int ≤ :data:`MAX_NOISE_DIM`, with
+    ``samples · noise_dim`` ≤ :data:`MAX_NOISE` (the noise of a population is allocated at
+    once)."""
+    d = _validate.positive_int_at_most("model.noise_dim", model.noise_dim, MAX_NOISE_DIM)
+    if samples * d > MAX_NOISE:
+        raise _validate.fail(
+            "model.noise_dim",
+            f"samples · noise_dim ≤ {MAX_NOISE} (samples = {samples}): a smaller noise_dim or "
+            "fewer samples",
+            d,
+        )
+    return d
 
 
 class Subset:
@@ -101,13 +133,17 @@ class Subset:
         update_threads: int | None,
         beta: float = 0.5,
     ) -> None:
-        if not has_noise_map(model):
+        if (
+            not callable(getattr(model, "sample_from_noise", None))
+            or getattr(model, "noise_dim", None) is None
+        ):
             raise _validate.fail(
                 "model",
                 "a model that maps standard-normal noise to samples (noise_dim and "
                 "sample_from_noise(eps)) for method='subset'",
                 type(model).__name__,
             )
+        self.noise_dim = noise_dim(model, samples)
         self.model, self.task, self.params, self.device = model, task, params, device
         self.diag = diagnostics
         self.n, self.level, self.p0, self.moves = samples, level, p0, moves
@@ -138,7 +174,9 @@ class Subset:
         with torch.no_grad():
             x = self.model.sample_from_noise(eps)
         t1 = time.perf_counter()
-        _check_length(x, len(eps), len(self.rows))
+        if self.sims == 0:  # the protocol, once: on the first real draw
+            _check_draw(x, len(eps), "model.sample_from_noise")
+        _check_length(x, len(eps), len(self.rows), "model.sample_from_noise")
         with torch.no_grad():
             raw = self.task.score(x)
         t2 = time.perf_counter()
@@ -192,7 +230,7 @@ class Subset:
 
     def climb(self, bar: Any) -> None:
         """Steps 1–4 of the module doc."""
-        n, d = self.n, int(self.model.noise_dim)
+        n, d = self.n, self.noise_dim
         gen = torch.Generator().manual_seed(_derived_seed(self.seed, 7))
         eps = torch.randn(n, d, generator=gen)
         x, s = self._simulate(eps)
@@ -296,14 +334,21 @@ class Subset:
                 if fused is not None:
                     loss = fused(xb)
                     tb = tc = time.perf_counter()
+                    if t == 0:  # the protocol, once: on the first call
+                        _check_fused_loss(loss)
+                        _check_reached(self.params, "model.nll_backward_")
                 else:
                     lp = self.model.log_prob(xb)
                     tb = time.perf_counter()
-                    _check_log_prob(lp, batch, "log_prob")
+                    if t == 0:  # the protocol, once: on the first call
+                        _check_graph(lp, batch)
+                    _check_log_prob(lp, batch)
                     loss = -lp.mean()
                     tc = time.perf_counter()
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
+                    if t == 0:
+                        _check_reached(self.params)
                 loss_f = float(loss.detach())
                 if not math.isfinite(loss_f):  # before the step: log_prob or a past step?
                     raise divergence(len(self.rows), loss_f, self.params, self.lr)

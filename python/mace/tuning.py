@@ -903,6 +903,8 @@ class _Loop:
                         with torch.no_grad(), _torch_threads(draw_threads):
                             x = self.model.sample(self.samples)
                         tb = perf()
+                        if t == 0:  # the protocol, once: on the first real draw
+                            _check_draw(x, self.samples)
                         if isinstance(x, Tensor):
                             x = x.detach()
                             index_device = x.device
@@ -928,7 +930,7 @@ class _Loop:
                             td = perf()
                             with torch.no_grad():
                                 lp_ref = self.reference.log_prob(x)
-                            _check_log_prob(lp_ref, self.samples, "the frozen prior's log_prob")
+                            _check_log_prob(lp_ref, self.samples, "the frozen prior's")
                             # the θ-independent part of log w: log S + log p(x; θ0)
                             lp_ref = scores.log() + lp_ref.detach().to(index_device, torch.float64)
                             self.t_log_prob += perf() - td
@@ -948,10 +950,15 @@ class _Loop:
                         if fused is not None:  # the model's own −mean log p and gradient
                             loss = fused(xb)
                             tb = tc = perf()
+                            if t == 0:  # the protocol, once: on the first call
+                                _check_fused_loss(loss)
+                                _check_reached(self.params, "model.nll_backward_")
                         else:
                             lp = self.model.log_prob(xb)
                             tb = perf()
-                            _check_log_prob(lp, len(chosen), "log_prob")
+                            if t == 0:  # the protocol, once: on the first call
+                                _check_graph(lp, len(chosen))
+                            _check_log_prob(lp, len(chosen))
                             if self.method == "mace":
                                 loss = -lp.mean()
                             else:  # "is": self-normalised importance weights, in log space
@@ -961,6 +968,8 @@ class _Loop:
                             tc = perf()
                             opt.zero_grad(set_to_none=True)
                             loss.backward()
+                            if t == 0:
+                                _check_reached(self.params)
                         # on the CPU, a non-finite loss stops the run before its step, so
                         # that the error can tell log_prob from a diverged Adam step
                         if on_cpu and not math.isfinite(loss_f := float(loss.detach())):
@@ -1198,28 +1207,45 @@ def _check_duck(obj: Any, name: str, methods: tuple[str, ...]) -> None:
 
 
 def _tunable(model: Any, *, require_grad: bool) -> list[Tensor]:
+    """``model.tunable_parameters()`` as a list, checked once before the run: tensors, and
+    (``require_grad``: every method but ``"best"``) at least one, all leaves with
+    ``requires_grad=True`` on one device."""
+    what = "model.tunable_parameters"
+    expected = "an iterable of leaf tensors with requires_grad=True (e.g. a list)"
     try:
-        params = list(model.tunable_parameters())
+        raw = model.tunable_parameters()
+        if isinstance(raw, Tensor):  # iterating it would give its rows, not the tensor
+            if require_grad:
+                raise _validate.fail(what, expected, f"a single tensor of shape {tuple(raw.shape)}")
+            raw = [raw]
+        params = list(raw)
+    except InputError:
+        raise
     except Exception as e:  # noqa: BLE001 - report any failure as a bad model
-        raise InputError(f"model: tunable_parameters() failed: {type(e).__name__}: {e}") from e
+        raise InputError(f"{what}: failed: {type(e).__name__}: {e}") from e
     for i, p in enumerate(params):
         if not isinstance(p, Tensor):
-            raise InputError(
-                f"model: tunable_parameters() must yield tensors; item {i} is {type(p).__name__}"
-            )
+            raise InputError(f"{what}: expected {expected}, got item {i}: {_validate.describe(p)}")
     if not require_grad:
         return params
     if not params:
-        raise InputError("model: tunable_parameters() returned no tensors: nothing to tune")
+        raise InputError(f"{what}: expected {expected}, got no tensors: nothing to tune")
     for i, p in enumerate(params):
-        if not (p.is_leaf and p.requires_grad):
+        if not p.requires_grad:
             raise InputError(
-                f"model: tunable_parameters() item {i} must be a leaf tensor with "
-                "requires_grad=True"
+                f"{what}: expected {expected}, got item {i} with requires_grad=False "
+                "(frozen: call requires_grad_(True) on the tensors to tune)"
+            )
+        if not p.is_leaf:
+            raise InputError(
+                f"{what}: expected {expected}, got item {i}, a tensor computed from others "
+                "(not a leaf: return the parameters themselves)"
             )
     devices = {p.device for p in params}
     if len(devices) > 1:
-        raise InputError(f"model: its tunable parameters are on several devices: {devices}")
+        raise InputError(
+            f"{what}: expected tensors on one device, got tensors on several: {devices}"
+        )
     return params
 
 
@@ -1267,22 +1293,117 @@ def _interrupt_guard() -> Iterator[dict[str, bool]]:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-def _check_length(x: Any, n: int, step: int) -> None:
+# Protocol checks. The engine checks what a model returns once, on the first real call of
+# each method (the first draw, the first log_prob): a probe that calls nothing extra, so a
+# seeded run stays the same run. Later calls keep only the cheap per-call shape checks.
+
+#: What ``sample(n)`` (and ``sample_from_noise``) may return, in the wording of the errors.
+_SAMPLES = "a torch.Tensor of shape ({n}, ...) or an indexable batch object (see mace.Model)"
+#: Containers that are not sample batches: indexing them with a tensor of indices fails.
+_NOT_BATCHES = (np.ndarray, np.generic, list, tuple, dict, set, frozenset, str, bytes)
+
+
+def _check_draw(x: Any, n: int, what: str = "model.sample") -> None:
+    """The first draw of a run: a dense tensor of ``n`` rows, or a batch object with
+    ``len`` and ``[index]`` — not a list, a tuple or a numpy array (the engine indexes
+    draws with tensors of indices, and hands them to ``log_prob`` and ``task.score``)."""
+    expected = _SAMPLES.format(n=n)
+    if isinstance(x, Tensor):
+        if x.is_nested or x.is_meta or x.layout != torch.strided:
+            kind = "nested" if x.is_nested else "meta" if x.is_meta else str(x.layout)
+            raise InputError(f"{what}: expected {expected}, got a {kind} tensor")
+        if x.ndim == 0:
+            raise InputError(f"{what}: expected {expected}, got a 0-d tensor")
+        return
+    cls = type(x)
+    if isinstance(x, _NOT_BATCHES) or x is None or isinstance(x, (bool, int, float, complex)):
+        hint = (
+            " (convert it with torch.as_tensor)"
+            if isinstance(x, (np.ndarray, list))
+            else " (return a dataclass of tensors for several fields)"
+            if isinstance(x, (tuple, dict))
+            else ""
+        )
+        raise InputError(f"{what}: expected {expected}, got {_validate.describe(x)}{hint}")
+    if not (
+        callable(getattr(cls, "__len__", None)) and callable(getattr(cls, "__getitem__", None))
+    ):
+        raise InputError(
+            f"{what}: expected {expected}, got {cls.__name__}, which lacks __len__ or __getitem__"
+        )
+
+
+def _check_length(x: Any, n: int, step: int, what: str = "model.sample") -> None:
+    """Every draw: ``n`` samples."""
     try:
         length = int(x.shape[0]) if isinstance(x, Tensor) else len(x)
     except (TypeError, IndexError) as e:
         raise InputError(
-            "model: sample(n) must return a Tensor of shape (n, ...) or an object with "
-            f"__len__ and __getitem__, got {type(x).__name__}"
+            f"{what}: expected {_SAMPLES.format(n=n)}, got {_validate.describe(x)}"
         ) from e
     if length != n:
-        raise InputError(f"model: sample({n}) returned {length} samples at step {step}")
+        raise InputError(
+            f"{what}: expected {n} samples (a tensor of shape ({n}, ...)), got {length} at "
+            f"step {step}"
+        )
 
 
-def _check_log_prob(lp: Any, n: int, what: str) -> None:
+def _check_log_prob(lp: Any, n: int, context: str = "") -> None:
+    """Every call: a tensor of shape ``(n,)`` (``context``: where, e.g. "the frozen prior's")."""
     if not isinstance(lp, Tensor) or lp.shape != (n,):
-        shape = tuple(lp.shape) if isinstance(lp, Tensor) else type(lp).__name__
-        raise InputError(f"model: {what} must return a tensor of shape ({n},), got {shape}")
+        where = f" ({context})" if context else ""
+        raise InputError(
+            f"model.log_prob: expected a tensor of shape ({n},), got "
+            f"{_validate.describe(lp)}{where}"
+        )
+
+
+#: What ``log_prob`` must return for a gradient step, in the wording of the errors.
+_LOG_PROB = (
+    "a floating-point tensor of shape ({n},) that depends on model.tunable_parameters() "
+    "(requires grad)"
+)
+
+
+def _check_graph(lp: Any, n: int) -> None:
+    """The first ``log_prob`` of a gradient step: ``(n,)`` floats with an autograd graph."""
+    expected = _LOG_PROB.format(n=n)
+    if not isinstance(lp, Tensor) or lp.shape != (n,):
+        raise InputError(f"model.log_prob: expected {expected}, got {_validate.describe(lp)}")
+    if not lp.is_floating_point():
+        raise InputError(f"model.log_prob: expected {expected}, got dtype {lp.dtype}")
+    if not lp.requires_grad:
+        raise InputError(
+            f"model.log_prob: expected {expected}, got a tensor without a graph (detached, "
+            "computed under no_grad, or from tensors that are not tunable)"
+        )
+
+
+def _check_reached(params: list[Tensor], what: str = "model.log_prob") -> None:
+    """After the first backward: the gradient reached at least one tunable parameter (a
+    ``log_prob`` with a graph that misses them all would leave Adam nothing to do)."""
+    if all(p.grad is None for p in params):
+        expected = (
+            "a loss whose gradient reaches model.tunable_parameters()"
+            if what == "model.nll_backward_"
+            else _LOG_PROB.format(n="n")
+        )
+        raise InputError(
+            f"{what}: expected {expected}, got a graph that reaches none of the "
+            f"{len(params)} tunable parameters (their .grad is None after the backward pass)"
+        )
+
+
+def _check_fused_loss(loss: Any) -> None:
+    """The first ``nll_backward_``: a one-element floating-point tensor (the loss)."""
+    if not (isinstance(loss, Tensor) and loss.ndim == 0 and loss.is_floating_point()):
+        got = _validate.describe(loss)
+        if isinstance(loss, Tensor) and loss.ndim == 0:
+            got = f"dtype {loss.dtype}"
+        raise InputError(
+            "model.nll_backward_: expected a floating-point tensor of shape () (the loss "
+            f"−mean log_prob(x)), got {got}"
+        )
 
 
 def _as_scores(raw: Any, n: int, step: int, nan_policy: str) -> tuple[Tensor, int]:
