@@ -48,8 +48,7 @@ import torch
 from torch import Tensor, nn
 
 from mace import _core, _validate
-from mace._weights import FORMAT_VERSION, read_weights, save_weights
-from mace.errors import InputError
+from mace._weights import FORMAT_VERSION, build_model, read_weights, save_weights
 
 if TYPE_CHECKING:
     from mace.robots import UrdfRobot
@@ -513,17 +512,9 @@ class AutoregressiveIK(nn.Module):
         the ``metadata`` attribute is the file's metadata (with ``format`` and
         ``mace_version``)."""
         config, state, metadata = read_weights(path, WEIGHTS_KIND, map_location)
-        m = cls.from_config(config)
         # the buffers that derive from the config are recomputed in float32, not read back
-        derived = {"lower", "upper", "cond_center", "cond_scale", "min_std_u"}
-        for k in derived:
-            state.pop(k, None)
-        res = m.load_state_dict(state, strict=False)
-        if res.unexpected_keys or set(res.missing_keys) - derived:
-            raise InputError(
-                f"path: {path} does not match its config (missing "
-                f"{sorted(set(res.missing_keys) - derived)}, unexpected {res.unexpected_keys})"
-            )
+        derived = frozenset({"lower", "upper", "cond_center", "cond_scale", "min_std_u"})
+        m = build_model(cls, config, state, path, ignore=derived)
         m.metadata = metadata
         return m
 

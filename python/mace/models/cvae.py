@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from mace import _validate
-from mace._weights import read_weights, save_weights
+from mace._weights import build_model, read_weights, save_weights
 from mace.models.vae import PointNetEncoder, chamfer_distance
 
 __all__ = ["ContactCVAE", "CVAELoss", "contact_condition"]
@@ -162,8 +162,7 @@ class ContactCVAE(nn.Module):
     def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> ContactCVAE:
         """Load a file written by :meth:`export` (float32, eval mode, ``metadata`` set)."""
         config, state, metadata = read_weights(path, WEIGHTS_KIND, map_location)
-        model = cls.from_config(config)
-        model.load_state_dict(state)
+        model = build_model(cls, config, state, path)
         model.metadata = metadata
         return model.eval()
 

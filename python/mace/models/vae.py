@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from mace import _validate
-from mace._weights import read_weights, save_weights
+from mace._weights import build_model, read_weights, save_weights
 from mace.scoring import knn
 
 Proxy = Literal["latent", "encoder"]
@@ -313,8 +313,7 @@ class PointCloudVAE(nn.Module):
         The export's ``metadata`` is available afterwards as ``model.metadata``.
         """
         config, state, metadata = read_weights(path, WEIGHTS_KIND, map_location)
-        model = cls.from_config(config)
-        model.load_state_dict(state)
+        model = build_model(cls, config, state, path)
         model.metadata = metadata
         return model.eval()
 

@@ -29,7 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mace.errors import InputError
+from mace.errors import FormatError, InputError
 
 #: Folder of the shipped weight files.
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -72,8 +72,11 @@ def load(name: str, **kwargs: Any) -> Any:
 def read_file(filename: str, kind: str) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """``(config, state, metadata)`` of the shipped weights file ``filename`` of ``kind``
     (read once per process; callers must not modify what it returns)."""
+    from mace import _files
     from mace._weights import read_weights
 
+    if not _files.is_plain_name(filename):
+        raise InputError(f"filename: expected a file name in {WEIGHTS_DIR}, got {filename!r}")
     path = WEIGHTS_DIR / filename
     if not path.exists():
         name = Path(filename).stem
@@ -87,11 +90,11 @@ def read_file(filename: str, kind: str) -> tuple[dict[str, Any], dict[str, Any],
 
 def load_vae(filename: str) -> Any:
     """The frozen :class:`mace.models.PointCloudVAE` stored in ``weights/filename``."""
+    from mace._weights import build_model
     from mace.models.vae import WEIGHTS_KIND, PointCloudVAE
 
     config, state, metadata = read_file(filename, WEIGHTS_KIND)
-    vae = PointCloudVAE.from_config(config)
-    vae.load_state_dict(state)
+    vae = build_model(PointCloudVAE, config, state, WEIGHTS_DIR / filename)
     vae.metadata = dict(metadata)
     vae.requires_grad_(False)
     return vae.eval()
@@ -127,19 +130,26 @@ def load_ik(filename: str = "panda-ik.pt", *, target: Any = None, base_position:
     (world frame, m) conditions the model; without it, call ``model.set_target(target)``
     before sampling (until then the target is the origin)."""
     from mace import _validate as v
+    from mace._weights import build_model
     from mace.models.autoregressive import AutoregressiveIK
     from mace.robots import BASE_POSITION
 
     base = v.vector("base_position", BASE_POSITION if base_position is None else base_position)
     config, state, metadata = read_file(filename, IK_KIND)
+    path = WEIGHTS_DIR / filename
     trained_center = config.get("cond_center", [0.0, 0.0, 0.0])
+    if not (
+        isinstance(trained_center, list)
+        and len(trained_center) == len(base)
+        and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in trained_center)
+    ):
+        raise FormatError(
+            f"{path}: config.cond_center: expected {len(base)} numbers, got {trained_center!r:.80}",
+            path=str(path),
+        )
     center = [float(b + c) for b, c in zip(base, trained_center, strict=True)]
-    m = AutoregressiveIK.from_config(dict(config, cond_center=center))
-    skip = {"lower", "upper", "cond_center", "cond_scale", "min_std_u", "target"}
-    weights = {k: x.float() for k, x in state.items() if k not in skip}
-    res = m.load_state_dict(weights, strict=False)
-    if res.unexpected_keys or set(res.missing_keys) - skip:
-        raise InputError(f"filename: {filename} does not match its config")
+    skip = frozenset({"lower", "upper", "cond_center", "cond_scale", "min_std_u", "target"})
+    m = build_model(AutoregressiveIK, dict(config, cond_center=center), state, path, ignore=skip)
     m.metadata = dict(metadata, base_position=tuple(float(b) for b in base))
     if target is not None:
         m.set_target(v.vector("target", target))
