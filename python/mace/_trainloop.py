@@ -38,6 +38,62 @@ def save_atomically(path: Path, state: dict[str, Any]) -> None:
     save_checked(path, state)
 
 
+def _plain(x: Any, depth: int = 0) -> bool:
+    """A JSON-like value (what a run's config holds), at most a few levels deep."""
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return True
+    if depth < 4 and isinstance(x, (list, tuple)):
+        return all(_plain(e, depth + 1) for e in x)
+    if depth < 4 and isinstance(x, dict):
+        return all(isinstance(k, str) and _plain(e, depth + 1) for k, e in x.items())
+    return False
+
+
+def _check_checkpoint(state: dict[str, Any], path: Path, model: torch.nn.Module) -> None:
+    """Raise :class:`FormatError` naming ``path`` and the field unless every field of a
+    checkpoint has its type, and its model tensors the model's names and shapes (checked
+    before anything is restored)."""
+
+    def bad(field: str, what: str, got: Any) -> FormatError:
+        return FormatError(f"{path}: {field}: expected {what}, got {got}", path=str(path))
+
+    for key in ("config", "model", "optimizer", "generator", "history", "iteration", "elapsed_s"):
+        if key not in state:
+            raise FormatError(f"{path}: {key}: missing", path=str(path))
+    config = state["config"]
+    if not isinstance(config, dict) or not _plain(config):
+        raise bad("config", "a dict of settings", type(config).__name__)
+    tensors = state["model"]
+    if not isinstance(tensors, dict) or not all(
+        isinstance(k, str) and isinstance(t, torch.Tensor) for k, t in tensors.items()
+    ):
+        raise bad("model", "a dict of name → tensor", type(tensors).__name__)
+    own = model.state_dict()
+    if set(own) != set(tensors):
+        missing, extra = sorted(set(own) - set(tensors)), sorted(set(tensors) - set(own))
+        raise bad("model", "this run's model", f"missing {missing[:5]}, unexpected {extra[:5]}")
+    for k, t in own.items():
+        if tuple(tensors[k].shape) != tuple(t.shape):
+            raise bad(f"model[{k!r}]", f"shape {tuple(t.shape)}", tuple(tensors[k].shape))
+    if not isinstance(state["optimizer"], dict):
+        raise bad("optimizer", "a dict", type(state["optimizer"]).__name__)
+    gen = state["generator"]
+    if not (isinstance(gen, torch.Tensor) and gen.dtype == torch.uint8 and gen.ndim == 1):
+        raise bad("generator", "a 1-D uint8 tensor (an RNG state)", type(gen).__name__)
+    history = state["history"]
+    if not isinstance(history, list) or not all(
+        isinstance(r, dict)
+        and all(isinstance(k, str) and isinstance(v, (int, float)) for k, v in r.items())
+        for r in history
+    ):
+        raise bad("history", "a list of {name: number} records", type(history).__name__)
+    it, elapsed = state["iteration"], state["elapsed_s"]
+    if type(it) is not int or it < 0 or it != len(history):
+        raise bad("iteration", f"the number of history records ({len(history)})", repr(it)[:40])
+    if type(elapsed) not in (int, float) or not (0.0 <= elapsed < math.inf):
+        raise bad("elapsed_s", "a finite number of seconds ≥ 0", repr(elapsed)[:40])
+
+
 class RunState:
     """The resumable state of a training run: model, optimiser, RNG, history, step time.
 
@@ -73,6 +129,7 @@ class RunState:
         from mace._saves import load_checked
 
         state = load_checked(self.path)
+        _check_checkpoint(state, self.path, self.model)
         try:
             saved = dict(state["config"])
             diff = [k for k in fields if saved.get(k, defaults.get(k)) != self.config[k]]
@@ -81,13 +138,13 @@ class RunState:
             self.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
             self.generator.set_state(state["generator"])
-            self.history = list(state["history"])
+            self.history = [dict(r) for r in state["history"]]
             self.start, self.elapsed = int(state["iteration"]), float(state["elapsed_s"])
         except InputError:
             raise
-        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as e:
             raise FormatError(
-                f"{self.path}: not a checkpoint of this run ({type(e).__name__}: {e})",
+                f"{self.path}: not a checkpoint of this run ({type(e).__name__}: {str(e)[:200]})",
                 path=str(self.path),
             ) from e
         say(f"resumed from {self.path} at iteration {self.start}")
