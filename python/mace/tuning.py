@@ -86,7 +86,21 @@ class Model(Protocol):
     instead of ``log_prob`` + ``backward`` (:class:`mace.models.AutoregressiveIK` does it in
     one Rust call).
 
+    Optional, for ``method="subset"``: the noise protocol, ``noise_dim`` (an int d,
+    1 ≤ d ≤ :data:`mace.subset.MAX_NOISE_DIM`, with ``samples · d`` ≤
+    :data:`mace.subset.MAX_NOISE`) and ``sample_from_noise(eps)``, which maps standard-normal
+    noise ``eps`` ``(n, d)`` to ``n`` samples of the kind ``sample`` returns.
+
     The model must survive :func:`copy.deepcopy`: :func:`tune` tunes a copy.
+
+    :func:`tune` checks the protocol once, on the first real call of each method (no extra
+    calls: a seeded run is the same run): the first draw must be a tensor ``(n, ...)`` or a
+    batch object — not a list, a tuple or a numpy array; the first ``log_prob`` a
+    floating-point ``(n,)`` tensor whose graph reaches the tunable parameters. A model that
+    breaks it gets a :class:`~mace.errors.InputError` naming the method, e.g.
+    ``"model.sample: expected a torch.Tensor of shape (n, ...) …, got list of length n"``.
+    Exceptions raised by the model's (or the task's, or the callback's) own code propagate
+    unchanged.
     """
 
     def sample(self, n: int) -> Any:
@@ -604,8 +618,13 @@ def tune(
         a :class:`TuneResult`. Ctrl-C returns the partial result with ``interrupted=True``.
 
     Raises:
-        InputError: a bad argument (the message names it).
+        InputError: a bad argument (the message names it), or a model that breaks the
+            :class:`Model` protocol (the message names the method: ``"model.sample: …"``,
+            ``"model.log_prob: …"``, ``"model.tunable_parameters: …"``,
+            ``"model.noise_dim: …"``), found on its first draw and first ``log_prob``.
         SimulationError: bad scores (``nan_policy="raise"``) or scores of the wrong shape.
+        Any exception raised by ``task.score``, ``callback`` or the model's own methods,
+        unchanged.
     """
     _check_duck(model, "model", ("sample", "log_prob", "tunable_parameters"))
     _check_duck(task, "task", ("score",))
@@ -1216,7 +1235,9 @@ def _tunable(model: Any, *, require_grad: bool) -> list[Tensor]:
         raw = model.tunable_parameters()
         if isinstance(raw, Tensor):  # iterating it would give its rows, not the tensor
             if require_grad:
-                raise _validate.fail(what, expected, f"a single tensor of shape {tuple(raw.shape)}")
+                raise InputError(
+                    f"{what}: expected {expected}, got a single tensor of shape {tuple(raw.shape)}"
+                )
             raw = [raw]
         params = list(raw)
     except InputError:
