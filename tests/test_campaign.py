@@ -142,7 +142,10 @@ def test_checkpoints_resume_with_the_same_results(tmp_path: Path) -> None:
     tasks = targets(3)
     first = mace.tune_many(Gaussian(2), tasks, checkpoint_dir=ckpt, progress=False, **KW)
     assert sorted(p.name for p in ckpt.iterdir()) == [
-        "campaign.json", "obs-00000", "obs-00001", "obs-00002"
+        ".lock", "campaign.json", "obs-00000", "obs-00001", "obs-00002"
+    ]  # fmt: skip
+    assert sorted(p.name for p in (ckpt / "obs-00000").iterdir()) == [
+        "checkpoint.json", "history.npz", "result.json", "state.pt"
     ]  # fmt: skip
     # a driver killed after the first observation: the others are gone
     for name in ("obs-00001", "obs-00002"):

@@ -23,6 +23,7 @@ a second and cached per process.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import struct
@@ -359,6 +360,7 @@ class UrdfRobot:
                     lower.append(j.lower)
                     upper.append(j.upper)
         self.joint_names: tuple[str, ...] = tuple(names)
+        self._held = {str(k): float(x) for k, x in held.items()}  # for content_digest
         self.lower = np.array(lower, dtype=np.float64)
         self.upper = np.array(upper, dtype=np.float64)
         try:
@@ -592,6 +594,53 @@ class UrdfRobot:
                     continue
                 out.append(pair)
         return out
+
+    def content_digest(self) -> str:
+        """A SHA-256 (hex) of what the robot is: the bytes of its URDF file and of every
+        collision mesh it names, its base position, held joints, end-effector link,
+        extra self-collision exclusions and capsule pieces. The same in every process that
+        builds the same robot (campaign checkpoints record it); computed once per robot.
+
+        Raises:
+            InputError: the URDF file can no longer be read.
+        """
+        cached = getattr(self, "_content_digest", None)
+        if cached is not None:
+            return cached
+        h = hashlib.sha256()
+
+        def put(label: str, data: bytes) -> None:
+            h.update(f"{label}:{len(data)}:".encode())
+            h.update(data)
+
+        try:
+            put("urdf", self.urdf_path.read_bytes())
+        except OSError as e:
+            raise InputError(
+                f"urdf: {self.urdf_path}: cannot be read ({e.strerror or e})"
+            ) from None
+        for name in sorted(self._links_xml):
+            for col in self._links_xml[name].findall("collision"):
+                mesh = col.find("geometry/mesh")
+                if mesh is None:
+                    continue
+                fn = mesh.get("filename", "")
+                if fn.startswith("package://"):
+                    fn = fn[len("package://") :]
+                path = Path(fn) if os.path.isabs(fn) else self.urdf_path.parent / fn
+                try:
+                    put(f"mesh {name} {fn}", path.read_bytes())
+                except OSError:
+                    put(f"mesh {name} {fn}", b"<unreadable>")
+        held = getattr(self, "_held", {})
+        put("class", f"{type(self).__module__}.{type(self).__qualname__}".encode())
+        put("base", repr(tuple(float(x) for x in self.base_position)).encode())
+        put("held", repr(sorted(held.items())).encode())
+        put("ee", self.ee_link.encode())
+        put("exclusions", repr(sorted(tuple(p) for p in self._extra_exclusions)).encode())
+        put("pieces", repr(sorted(self.capsule_pieces.items())).encode())
+        self._content_digest: str = h.hexdigest()
+        return self._content_digest
 
     def __repr__(self) -> str:
         return (
