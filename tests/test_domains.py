@@ -155,13 +155,15 @@ def test_grasp_eval_on_one_object_through_the_cli(tmp_path, capsys):
 
 def test_grasp_demo_cli_writes_the_figures(tmp_path, capsys):
     rc = cli.main(
-        ["demo", "grasp", "--ood", "--steps", "64", "--out", str(tmp_path), "--no-progress"]
-    )
+        ["demo", "grasp", "--ood", "--steps", "64", "--methods", "mace,cvae", "--out",
+         str(tmp_path), "--no-progress"]
+    )  # fmt: skip
     assert rc == 0
     out = capsys.readouterr().out
     assert "ood fingers" in out and "CVAE" in out and "MACE time" in out
     for name in ("truth", "prior", "posterior", "cvae", "scores"):
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
+    assert not (tmp_path / "posterior-subset.png").exists()  # only the methods asked for
 
 
 def test_reach_evaluate_runs_the_protocol_on_a_tiny_budget(capsys):
@@ -185,13 +187,22 @@ def test_reach_evaluate_runs_the_protocol_on_a_tiny_budget(capsys):
 
 
 def test_reach_demo_cli_writes_figures(tmp_path):
-    rc = cli.main(
-        ["demo", "reach", "--scene", "box", "--steps", "4", "--batches", "1", "--batch-size",
-         "256", "--restarts", "1", "--out", str(tmp_path), "--no-progress"]
-    )  # fmt: skip
-    assert rc == 0
-    names = sorted(p.name for p in tmp_path.iterdir())
+    argv = ["demo", "reach", "--scene", "box", "--steps", "4", "--batches", "1", "--batch-size",
+            "256", "--restarts", "1", "--no-progress"]  # fmt: skip
+    assert cli.main([*argv, "--out", str(tmp_path / "default")]) == 0
+    names = sorted(p.name for p in (tmp_path / "default").iterdir())
+    assert names == [  # the demo runs MACE (and shows the prior) unless told otherwise
+        ".mace-output",
+        "box_posterior.png",
+        "box_posterior_render.png",
+        "box_prior.png",
+        "box_prior_render.png",
+        "box_scores.png",
+    ]
+    assert cli.main([*argv, "--methods", "mace,subset", "--out", str(tmp_path / "more")]) == 0
+    names = sorted(p.name for p in (tmp_path / "more").iterdir())
     assert names == [
+        ".mace-output",
         "box_population-subset.png",
         "box_posterior-subset.png",
         "box_posterior-subset_render.png",
@@ -270,7 +281,7 @@ def test_infer_reach_on_a_yaml_scene_and_bad_files(tmp_path, capsys):
                    "1", "--batch-size", "128", "--out", str(out), "--no-progress"])  # fmt: skip
     assert rc == 0
     assert (out / "samples.npy").exists() and (out / "best.json").exists()
-    assert (out / "shelf_posterior.png").exists()
+    assert (out / "posterior.png").exists()  # a scene's name never names a file
     bad = tmp_path / "bad.yaml"
     bad.write_text("target: [0.1, 0.2]\n")
     assert cli.main(["infer", "reach", "--observation", str(bad), "--no-progress"]) == 2

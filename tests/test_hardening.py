@@ -150,18 +150,18 @@ def test_meta_and_nested_scores_are_refused_clearly() -> None:
 @pytest.mark.parametrize(
     ("argv", "says"),
     [
-        (["demo", "completion", "--steps", "0"], "steps: expected an integer ≥ 1"),
-        (["demo", "completion", "--seed", "-1"], "seed: expected"),
-        (["demo", "grasp", "--seed", "-1"], "seed: expected"),
+        (["demo", "completion", "--steps", "0"], "--steps: expected an integer in [1, "),
+        (["demo", "completion", "--seed", "-1"], "--seed: expected an integer in [0, "),
+        (["demo", "grasp", "--seed", "-1"], "--seed: expected"),
         (["demo", "reach", "--threads", "-1"], "--threads: expected an integer in [1, 1024]"),
-        (["eval", "reach", "--tol", "nan", "-n", "1"], "tol: expected a finite number > 0"),
-        (["eval", "grasp", "--seeds", "0"], "--seeds: expected an integer ≥ 1"),
-        (["eval", "grasp", "-n", "0"], "n: expected an integer ≥ 1"),
+        (["eval", "reach", "--tol", "nan", "-n", "1"], "--tol: expected a finite number > 0"),
+        (["eval", "grasp", "--seeds", "0"], "--seeds: expected an integer in [1, 1000]"),
+        (["eval", "grasp", "-n", "0"], "-n/--observations: expected an integer in [1, 1000]"),
         (["eval", "grasp", "--address", "127.0.0.1:1"], "--address: only with --executor ray"),
-        (["train", "boxes", "--iterations", "-1"], "iterations: expected an integer ≥ 0"),
+        (["train", "boxes", "--iterations", "-1"], "--iterations: expected an integer in [0, "),
         (["infer", "completion", "--observation", "/nonexistent.ply"], "/nonexistent.ply"),
         (["demo", "completion", "--stepz", "3"], "unrecognized arguments: --stepz 3"),
-        (["eval", "grasp", "--seeds", "x"], "argument --seeds: invalid int value: 'x'"),
+        (["eval", "grasp", "--seeds", "x"], "argument --seeds: expected an integer, got 'x'"),
     ],
 )
 def test_cli_user_errors_are_one_line_and_exit_2(
@@ -183,7 +183,7 @@ def test_cli_output_that_is_a_file_is_refused_before_any_work(
     target.write_text("mine")
     assert cli.main(["demo", "completion", "--out", str(target), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"mace demo: out: expected a folder (or a path to make one), got '{target}'"]
+    assert err == [f"mace demo: --out: expected a folder (or a path to make one), got '{target}'"]
     assert target.read_text() == "mine"
 
 

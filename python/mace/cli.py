@@ -18,6 +18,8 @@ from typing import Any, NoReturn
 
 from mace import _validate as v
 from mace import domains
+from mace.domains._base import claimed_output, prepare_json
+from mace.domains._common import MAX_SEED, count_arg, real_arg, seed_arg
 from mace.errors import InputError
 
 #: ``mace train`` names, each the trainer of a domain's shipped prior (or baseline).
@@ -27,6 +29,47 @@ _TRAIN = {
     "airplanes-cvae": "grasp",
     "panda-ik": "reach",
 }
+
+
+#: Upper bounds of the command line's counts (each also in its --help).
+MAX_STEPS = 1_000_000
+MAX_SEEDS = 1000
+MAX_REFERENCE_DRAWS = 10**7
+
+#: ``mace train`` integer options: ``(least, most)``. The most keep one run within memory
+#: (a model of 10^9 latent dimensions, 10^12 training clouds); the rest is checked by the
+#: trainer's own ``config.validate()`` before it starts.
+_TRAIN_INTS = {
+    "n_train": (1, 10**8),
+    "n_heldout": (0, 10**7),
+    "points": (1, 10**6),
+    "encoder_points": (0, 10**6),
+    "latent_dim": (1, 4096),
+    "batch_size": (1, 65536),
+    "iterations": (0, 10**8),
+    "seed": (0, MAX_SEED),
+    "threads": (1, 1024),
+    "log_every": (0, 10**8),
+    "kl_warmup": (0, 10**8),
+    "warmup": (0, 10**8),
+    "hidden": (1, 4096),
+    "layers": (0, 64),
+    "components": (1, 64),
+}
+#: ``mace train`` real options: ``(least, open)`` (> least when open, else ≥ least).
+_TRAIN_REALS = {
+    "sigma_z": (0.0, True),
+    "beta_rec": (0.0, False),
+    "beta_kl": (0.0, False),
+    "lr": (0.0, True),
+    "rotation": (0.0, False),
+    "checkpoint_every_s": (0.0, True),
+    "radius": (0.0, True),
+    "reach": (0.0, True),
+    "final_lr_fraction": (0.0, True),
+}
+#: ``mace train`` string options and their choices.
+_TRAIN_CHOICES = {"dataset": ("boxes", "airplanes"), "fingers": ("default", "ood")}
 
 
 def _trainer(name: str) -> Any:
@@ -54,13 +97,20 @@ def _add_train(sub: argparse._SubParsersAction, name: str) -> None:
         value = getattr(t.config, f.name)
         if isinstance(value, bool):
             continue
-        kind = type(value) if isinstance(value, (int, float, str)) else None
-        if kind is None and f.name in t.zero_is_none:
-            kind = int
-        if kind is None:
-            continue
         extra = " (0: none)" if f.name in t.zero_is_none else ""
-        p.add_argument(_flag(f.name), type=kind, default=None, help=f"default {value}{extra}")
+        kw: dict[str, Any] = {}
+        if isinstance(value, int) or (value is None and f.name in t.zero_is_none):
+            lo, hi = _TRAIN_INTS.get(f.name, (-(2**63), 2**63 - 1))
+            kw["type"] = count_arg(lo, hi)
+            extra += f", an integer in [{lo}, {hi}]"
+        elif isinstance(value, float):
+            lo, lo_open = _TRAIN_REALS.get(f.name, (float("-inf"), False))
+            kw["type"] = real_arg(lo, lo_open=lo_open)
+        elif isinstance(value, str):
+            kw["choices"] = _TRAIN_CHOICES.get(f.name)
+        else:
+            continue
+        p.add_argument(_flag(f.name), default=None, help=f"default {value}{extra}", **kw)
     p.add_argument("--export", default=None, help="also copy the weights to this path")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train, prior=name)
@@ -74,6 +124,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if value is not None:
             changes[f.name] = None if (f.name in t.zero_is_none and value == 0) else value
     config = dataclasses.replace(t.config, **changes)
+    _check_train(config)
     print(f"mace train {args.prior}: {config}", flush=True)
     try:
         result = t.train(config, args.out, resume=args.resume, progress=not args.no_progress)
@@ -87,10 +138,75 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_train(config: Any) -> None:
+    """The trainer's own checks, before anything starts, naming the option (``--n-train``)."""
+    try:
+        config.validate()
+        if getattr(config, "dataset", None) is not None:  # a point-cloud VAE: its clouds
+            for name in ("n_train", "n_heldout"):
+                n = getattr(config, name)
+                if n * config.points > v.MAX_POINTS:
+                    raise v.fail(
+                        name,
+                        f"{name} · points ≤ {v.MAX_POINTS} (points = {config.points})",
+                        n,
+                    )
+    except InputError as e:
+        name, sep, rest = str(e).partition(":")
+        named = sep and name.isidentifier()
+        raise InputError(f"{_flag(name)}:{rest}" if named else str(e)) from None
+
+
 def _common(p: argparse.ArgumentParser, steps_help: str) -> None:
-    p.add_argument("--seed", type=int, default=0, help="observation and tuning seed (default 0)")
-    p.add_argument("--steps", type=int, default=None, help=steps_help)
+    p.add_argument(
+        "--seed",
+        type=seed_arg,
+        default=0,
+        help=f"observation and tuning seed, an integer in [0, {MAX_SEED}] (default 0)",
+    )
+    p.add_argument(
+        "--steps", type=count_arg(1, MAX_STEPS), default=None, help=f"{steps_help}, at most "
+        f"{MAX_STEPS}",
+    )  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _methods_arg(d: Any) -> Any:
+    """The argparse ``type`` of ``--methods``: comma-separated method names or ``all``."""
+    names = (*d.all_methods(), "all")
+
+    def parse(text: str) -> list[str]:
+        out = [m.strip() for m in text.split(",")]
+        for m in out:
+            if m not in names:
+                raise argparse.ArgumentTypeError(
+                    f"expected method names separated by commas, each one of "
+                    f"{', '.join(names)}; got {m!r}"
+                )
+        return out
+
+    parse.__name__ = "methods"
+    return parse
+
+
+class _Extend(argparse.Action):
+    """``--methods a,b c``: one flat list ``[a, b, c]`` of the values' comma lists."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        setattr(namespace, self.dest, [m for group in values for m in group])
+
+
+def _methods(d: Any, given: list[str] | None, default: tuple[str, ...]) -> tuple[str, ...]:
+    """``--methods`` (each value a comma list; ``all``: the domain's compared methods) as the
+    methods to run, refused at once where a method needs another listed before it."""
+    if given is None:
+        return default
+    methods = d._check_methods(given)
+    if "mace+refine" in methods and (
+        "mace" not in methods or methods.index("mace") > methods.index("mace+refine")
+    ):
+        raise InputError("--methods: 'mace+refine' refines MACE's samples: list 'mace' before it")
+    return methods
 
 
 def _add_domain_commands(
@@ -101,16 +217,31 @@ def _add_domain_commands(
 ) -> None:
     d = domains.get(name)
     steps = f"tuning steps (default: the seed's schedule, {d.schedule.describe()})"
+    out_help = (
+        "output folder (default %(default)s); a non-empty folder that mace did not write (no "
+        ".mace-output file in it) is refused"
+    )
     p = demo.add_parser(
         name,
         help=d.title,
         description=(
-            f"{d.title}. One held-out observation: {', '.join(map(d.label, d.methods))}; "
-            "prints the table and the tuning's time split, writes PNG figures."
+            f"{d.title}. One held-out observation: {', '.join(map(d.label, d.demo_methods))} "
+            f"by default (--methods all: {', '.join(map(d.label, d.methods))}); prints the "
+            "table and the tuning's time split, writes PNG figures."
         ),
     )
     _common(p, steps)
-    p.add_argument("--out", default=f"mace-demo/{name}", help="figure folder (%(default)s)")
+    p.add_argument("--out", default=f"mace-demo/{name}", help=out_help)
+    p.add_argument(
+        "--methods",
+        type=_methods_arg(d),
+        nargs="+",
+        action=_Extend,
+        default=None,
+        metavar="M[,M...]",
+        help=f"methods, separated by commas or spaces, of {', '.join(d.all_methods())}; all: "
+        f"{','.join(d.methods)} (default: {','.join(d.demo_methods)})",
+    )
     d.add_arguments(p, "demo")
     p.set_defaults(func=_cmd_demo, domain=name)
 
@@ -127,28 +258,39 @@ def _add_domain_commands(
         "-n",
         "--observations",
         dest="n",
-        type=int,
+        type=count_arg(1, d.max_observations),
         default=None,
-        help="held-out observations (default: the domain's)",
+        help=f"held-out observations (default {d.eval_observations}, at most {d.max_observations})",
     )
     p.add_argument(
-        "--seeds", type=int, default=None, help=f"seeds per observation (default {d.eval_seeds})"
+        "--seeds",
+        type=count_arg(1, MAX_SEEDS),
+        default=None,
+        help=f"seeds per observation (default {d.eval_seeds}, at most {MAX_SEEDS})",
     )
     p.add_argument(
         "--methods",
+        type=_methods_arg(d),
         nargs="+",
+        action=_Extend,
         default=None,
-        choices=d.all_methods(),
-        help=f"default: {' '.join(d.methods)}",
+        metavar="M[,M...]",
+        help=f"methods, separated by commas or spaces, of {', '.join(d.all_methods())}; all: "
+        f"the default, {','.join(d.methods)}",
     )
-    p.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p.add_argument(
+        "--json",
+        default=None,
+        help="also write the results to this JSON file (an existing file only if mace wrote it)",
+    )
     p.add_argument(
         "--reference",
-        type=int,
+        type=count_arg(1, MAX_REFERENCE_DRAWS),
         default=None,
         metavar="DRAWS",
         help="also measure every method's energy distance to a rejection reference of DRAWS "
-        "prior draws at the schedule's level (e.g. 200000), next to its noise floor",
+        f"prior draws at the schedule's level (e.g. 200000, at most {MAX_REFERENCE_DRAWS}), "
+        "next to its noise floor",
     )
     p.add_argument(
         "--executor",
@@ -177,22 +319,30 @@ def _add_domain_commands(
     _common(p, steps)
     p.add_argument("--observation", required=True, metavar="FILE", help=d.observation_help)
     p.add_argument("--method", default="mace", choices=[m for m in d.all_methods() if m != "prior"])
-    p.add_argument("--out", default=f"mace-infer/{name}", help="output folder (%(default)s)")
+    p.add_argument("--out", default=f"mace-infer/{name}", help=out_help)
     d.add_arguments(p, "infer")
     p.set_defaults(func=_cmd_infer, domain=name)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     d, _ = domains.get(args.domain).from_arguments(args, "demo")
-    d.demo(args.seed, args.out, steps=args.steps, progress=not args.no_progress)
+    methods = _methods(d, args.methods, d.demo_methods)
+    with claimed_output(args.out, "--out"):  # checked and made before any work
+        d.demo(
+            args.seed, args.out, steps=args.steps, methods=methods, progress=not args.no_progress
+        )
     return 0
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     d, _ = domains.get(args.domain).from_arguments(args, "eval")
-    count = d.eval_seeds if args.seeds is None else v.positive_int("--seeds", args.seeds)
-    seed = v.nonneg_int("--seed", args.seed)
-    seeds = tuple(seed + i for i in range(count))
+    methods = _methods(d, args.methods, d.methods)
+    if args.n is not None and args.n > d.max_observations:  # reach: the scenes chosen
+        raise v.fail("-n", f"at most {d.max_observations} held-out observation(s)", args.n)
+    count = d.eval_seeds if args.seeds is None else args.seeds
+    seeds = tuple(args.seed + i for i in range(count))
+    if args.json is not None:
+        prepare_json(args.json, "--json")
     executor = None
     if args.executor == "ray":
         from mace.executors import RayExecutor
@@ -207,7 +357,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     d.evaluate(
         args.n,
         seeds,
-        args.methods,
+        methods,
         steps=args.steps,
         progress=not args.no_progress,
         json_path=args.json,
@@ -219,15 +369,16 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def _cmd_infer(args: argparse.Namespace) -> int:
     d, options = domains.get(args.domain).from_arguments(args, "infer")
-    o = d.load_observation(args.observation, **options)
-    d.infer(
-        o,
-        method=args.method,
-        seed=args.seed,
-        steps=args.steps,
-        out=args.out,
-        progress=not args.no_progress,
-    )
+    with claimed_output(args.out, "--out"):  # checked and made before the file is read
+        o = d.load_observation(args.observation, **options)
+        d.infer(
+            o,
+            method=args.method,
+            seed=args.seed,
+            steps=args.steps,
+            out=args.out,
+            progress=not args.no_progress,
+        )
     return 0
 
 

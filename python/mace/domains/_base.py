@@ -16,6 +16,8 @@ import dataclasses
 import inspect
 import json
 import math
+import os
+import re
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -31,12 +33,125 @@ from mace.errors import InputError
 from mace.models.vae import LatentSamples
 from mace.schedule import Schedule
 
-__all__ = ["Domain", "Evaluation", "Observation", "Reference", "Run", "TUNE_METHODS"]
+__all__ = [
+    "OUTPUT_MARKER",
+    "TUNE_METHODS",
+    "Domain",
+    "Evaluation",
+    "Observation",
+    "Reference",
+    "Run",
+    "claimed_output",
+    "file_part",
+    "prepare_json",
+    "prepare_output",
+]
 
 #: Methods that :func:`mace.tune` runs (every other method is a domain baseline).
 TUNE_METHODS = ("mace", "is", "best", "subset")
 #: How methods are labelled in tables and figures.
 LABELS = {"prior": "prior", "mace": "MACE", "is": "IS", "best": "best-of-N", "subset": "subset"}
+#: The file mace writes into every output folder it makes or writes into (demo, infer). A
+#: non-empty folder without it holds someone else's files and is refused
+#: (:func:`prepare_output`); a folder with it may be written over.
+OUTPUT_MARKER = ".mace-output"
+
+
+def prepare_output(folder: str | Path, name: str = "out") -> Path:
+    """Check and claim an output folder before any work: refuse a path that is a file, and a
+    non-empty folder that mace did not write (no :data:`OUTPUT_MARKER` in it: its files would
+    be written over); make the folder (and its parents) and write the marker into it, which
+    also tests that files can be written there. Every failure is an
+    :class:`~mace.InputError` naming ``name``."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise v.fail(name, "a folder (or a path to make one)", str(folder))
+    try:
+        if folder.is_dir():
+            entries = {p.name for p in folder.iterdir()}
+            if entries and OUTPUT_MARKER not in entries:
+                raise InputError(
+                    f"{name}: {str(folder)!r} is not empty and mace did not write it (no "
+                    f"{OUTPUT_MARKER} file in it): its files would be overwritten; choose a new "
+                    "or empty folder"
+                )
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f"{OUTPUT_MARKER}.{os.getpid()}.tmp"
+        tmp.write_text(
+            "This folder was written by mace (mace demo / mace infer), which may overwrite "
+            "the files in it.\n"
+        )
+        os.replace(tmp, folder / OUTPUT_MARKER)
+    except OSError as e:
+        raise InputError(f"{name}: cannot write into {str(folder)!r}: {e.strerror or e}") from None
+    return folder
+
+
+@contextlib.contextmanager
+def claimed_output(folder: str | Path, name: str = "out") -> Any:
+    """:func:`prepare_output` for the length of a ``with`` block: the folder (and parents)
+    that it made are removed again when the block fails before writing anything but the
+    marker into it."""
+    folder = Path(folder)
+    made = [p for p in (folder, *folder.parents) if not p.exists()]  # what mkdir will make
+    path = prepare_output(folder, name)
+    try:
+        yield path
+    except BaseException:
+        if made:
+            with contextlib.suppress(OSError):
+                if [p.name for p in path.iterdir()] == [OUTPUT_MARKER]:
+                    (path / OUTPUT_MARKER).unlink()
+                    for p in made:  # the folder, then the parents it needed (if empty)
+                        p.rmdir()
+        raise
+
+
+#: The keys of an :meth:`Evaluation.to_dict` document (how :func:`prepare_json` knows
+#: a JSON file that ``mace eval --json`` wrote).
+_EVALUATION_KEYS = ("domain", "observations", "seeds", "summary", "per_observation")
+
+
+def prepare_json(path: str | Path, name: str = "json_path") -> Path:
+    """Check an evaluation's JSON path before any work: not a folder; an existing file only
+    when it is an evaluation mace wrote (its keys are :meth:`Evaluation.to_dict`'s), since it
+    is written over; its folder is made and tested with a file written and removed there.
+    Every failure is an :class:`~mace.InputError` naming ``name``."""
+    from mace import _files
+
+    path = Path(path)
+    if path.is_dir():
+        raise v.fail(name, "a file path, not a folder", str(path))
+    if path.exists():
+        try:
+            doc = _files.parse_json(_files.read_text(path))
+            ours = isinstance(doc, dict) and all(k in doc for k in _EVALUATION_KEYS)
+        except Exception:  # unreadable, not JSON, too big or too deep: not an evaluation
+            ours = False
+        if not ours:
+            raise InputError(
+                f"{name}: {str(path)!r} exists and is not an evaluation mace wrote: it would be "
+                "overwritten; choose another path"
+            )
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        probe = path.parent / f".{path.name}.{os.getpid()}.tmp"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise InputError(f"{name}: cannot write {str(path)!r}: {e.strerror or e}") from None
+    return path
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9_+-]+")
+
+
+def file_part(text: str) -> str:
+    """``text`` as a piece of a file name: runs of anything but letters, digits, ``_``, ``+``
+    and ``-`` become one ``_`` (so no separator, ``..`` or dot file), at most 64 characters.
+    Method keys go through it before they name a figure; names read from files never name
+    one (the figures use fixed names)."""
+    return _UNSAFE.sub("_", str(text))[:64] or "_"
 
 
 @dataclass(frozen=True)
@@ -129,14 +244,19 @@ class Domain:
     title: ClassVar[str] = ""
     #: The seed's tuning schedule.
     schedule: ClassVar[Schedule]
-    #: Methods compared by default (``"prior"``, ``"mace"`` and the domain's baselines).
+    #: Methods compared by default (``"prior"``, ``"mace"`` and the domain's baselines):
+    #: what :meth:`evaluate` runs, and ``methods="all"`` of :meth:`demo`.
     methods: ClassVar[tuple[str, ...]] = ("prior", "mace")
+    #: Methods of :meth:`demo` by default: MACE, with the untouched prior as its reference.
+    demo_methods: ClassVar[tuple[str, ...]] = ("prior", "mace")
     #: Baselines the domain provides (method keys).
     baselines: ClassVar[tuple[str, ...]] = ()
     #: Held-out observations of ``mace eval <domain>`` by default.
     eval_observations: ClassVar[int] = 5
     #: Seeds per observation of ``mace eval <domain>`` by default.
     eval_seeds: ClassVar[int] = 1
+    #: The most held-out observations :meth:`evaluate` takes (``mace eval -n``).
+    max_observations: ClassVar[int] = 1000
 
     # ------------------------------------------------------------------ to implement
 
@@ -234,13 +354,23 @@ class Domain:
             x = self.draw(x, observation, seed)
         return self.sample_metrics(x, observation)
 
-    def _check_methods(self, methods: Sequence[str] | None) -> tuple[str, ...]:
-        methods = tuple(self.methods if methods is None else methods)
-        if not methods:
-            raise v.fail("methods", "at least one method", methods)
+    def _check_methods(
+        self, methods: Sequence[str] | str | None, default: Sequence[str] | None = None
+    ) -> tuple[str, ...]:
+        """The methods to run: ``None`` gives ``default`` (:attr:`methods`), ``"all"`` gives
+        :attr:`methods`, a string is split at commas; every name must be a method."""
+        if methods is None:
+            methods = self.methods if default is None else default
+        if isinstance(methods, str):
+            methods = [m.strip() for m in methods.split(",")]
+        out: list[str] = []
         for m in methods:
-            v.choice("methods", m, self.all_methods())
-        return methods
+            for x in self.methods if m == "all" else (m,):
+                if x not in out:
+                    out.append(v.choice("methods", x, self.all_methods()))
+        if not out:
+            raise v.fail("methods", "at least one method", methods)
+        return tuple(out)
 
     def run(
         self,
@@ -335,7 +465,7 @@ class Domain:
             if r.result is not None:
                 fig, _ = r.result.plot()
                 fig.suptitle(f"{what}: {self.label(m)} score per step")
-                name = "scores" if m == "mace" else f"scores-{m}"
+                name = "scores" if m == "mace" else f"scores-{file_part(m)}"
                 files.append(plots.save(fig, out / f"{prefix}{name}.png"))
         return files
 
@@ -379,7 +509,11 @@ class Domain:
 
         from mace.executors import get_executor
 
-        n = v.positive_int("n", self.eval_observations if n is None else n)
+        top = self.max_observations
+        n = v.bounded_int(
+            "n", self.eval_observations if n is None else n, 1, top,
+            f"at most {top} held-out observations (the domain's max_observations)",
+        )  # fmt: skip
         seeds = tuple(v.seed("seeds", s) for s in seeds)
         if not seeds:
             raise v.fail("seeds", "at least one seed", seeds)
@@ -387,6 +521,8 @@ class Domain:
         if reference_draws is not None:
             reference_draws = v.positive_int("reference_draws", reference_draws)
             reference_n = v.int_at_least("reference_n", reference_n, 2)
+        if json_path is not None:
+            json_path = prepare_json(json_path)
         ex = get_executor(executor)
         obs = self.observations(n)
         prior = None if self._conditional_prior else self.prior()
@@ -428,11 +564,11 @@ class Domain:
         if verbose:
             print("\n" + ev.tables(), flush=True)
         if json_path is not None:
-            path = Path(json_path)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(ev.to_dict(), indent=1))
+            tmp = json_path.parent / f".{json_path.name}.{os.getpid()}.tmp"
+            tmp.write_text(json.dumps(ev.to_dict(), indent=1))
+            os.replace(tmp, json_path)
             if verbose:
-                print(f"\nwrote {path}")
+                print(f"\nwrote {json_path}")
         return ev
 
     def _evaluate_one(
@@ -488,16 +624,24 @@ class Domain:
         out: str | Path | None = None,
         *,
         steps: int | None = None,
-        methods: Sequence[str] | None = None,
+        methods: Sequence[str] | str | None = None,
         progress: bool = True,
     ) -> dict[str, Any]:
-        """One held-out observation: every method, the table, the tuning's time split and
-        the figures (written to ``out``, default ``mace-demo/<name>``).
+        """One held-out observation: the methods (default :attr:`demo_methods`, MACE and the
+        prior; ``"all"``: every compared method, :attr:`methods`; a list or a comma-separated
+        string picks; the prior, the reference, always runs first), the table, the tuning's
+        time split and the figures (written to ``out``, default ``mace-demo/<name>``; see
+        :func:`prepare_output`).
 
-        Returns ``{"observation", "table", "runs", "timing", "figures"}``."""
+        Returns ``{"observation", "table", "runs", "timing", "figures", "out"}``."""
         seed = v.seed("seed", seed)
-        o = self.observations(1, seed=seed)[0]
-        return self._report(o, methods, seed, steps, progress, out, "demo")
+        methods = self._check_methods(methods, self.demo_methods)
+        if "prior" not in methods:  # the reference every demo shows
+            methods = ("prior", *methods)
+        folder = Path(out) if out is not None else Path("mace-demo") / file_part(self.name)
+        with claimed_output(folder):
+            o = self.observations(1, seed=seed)[0]
+            return self._report(o, methods, seed, steps, progress, folder, "demo")
 
     def infer(
         self,
@@ -513,21 +657,23 @@ class Domain:
         :meth:`load_observation`), compare with the prior, write the tuned model
         (``model/``, :meth:`mace.TuneResult.save`), posterior samples and the figures
         into ``out`` (default ``mace-infer/<name>``)."""
-        o = observation
-        if not isinstance(o, Observation):
-            o = self.load_observation(o)
         v.choice("method", method, self.all_methods())
+        seed = v.seed("seed", seed)
         methods = ("prior", method) if method != "prior" else ("prior",)
-        r = self._report(o, methods, seed, steps, progress, out, "infer")
-        run = r["runs"][method]
-        folder = Path(r["out"])
-        files = []
-        if run.result is not None:
-            files.append(str(run.result.save(folder / "model")))
-        files += self.save_samples(run.samples, o, folder)
-        print("saved: " + ", ".join(files))
-        r["files"] = files
-        return r
+        folder = Path(out) if out is not None else Path("mace-infer") / file_part(self.name)
+        with claimed_output(folder):
+            o = observation
+            if not isinstance(o, Observation):
+                o = self.load_observation(o)
+            r = self._report(o, methods, seed, steps, progress, folder, "infer")
+            run = r["runs"][method]
+            files = []
+            if run.result is not None:
+                files.append(str(run.result.save(folder / "model")))
+            files += self.save_samples(run.samples, o, folder)
+            print("saved: " + ", ".join(files))
+            r["files"] = files
+            return r
 
     def _report(
         self,
@@ -539,9 +685,7 @@ class Domain:
         out: str | Path | None,
         kind: str,
     ) -> dict[str, Any]:
-        folder = Path(out) if out is not None else Path(f"mace-{kind}") / self.name
-        if folder.exists() and not folder.is_dir():
-            raise v.fail("out", "a folder (or a path to make one)", str(folder))
+        folder = Path(out) if out is not None else Path(f"mace-{kind}") / file_part(self.name)
         t0 = time.perf_counter()
         runs = self.run(o, methods, seed=seed, steps=steps, progress=progress)
         table = {self.label(m): self.run_metrics(r, o, seed) for m, r in runs.items()}

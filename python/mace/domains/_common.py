@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,14 +17,67 @@ from mace import data
 from mace.metrics import chamfer_to_truth, diversity
 
 __all__ = [
+    "MAX_SEED",
     "CloudDomainMixin",
     "Trainer",
     "cloud_metrics",
+    "count_arg",
+    "real_arg",
+    "seed_arg",
     "ik_summary",
     "save_clouds",
     "seeded_sample",
     "vae_summary",
 ]
+
+
+#: The largest seed the command line takes (``--seed``: an integer in [0, MAX_SEED]).
+MAX_SEED = 2**32 - 1
+
+
+def count_arg(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse ``type``: a decimal integer in ``[lo, hi]``, else the one-line usage error
+    ``argument --flag: expected an integer in [lo, hi], got '...'`` (exit status 2), raised
+    while the command line is parsed, before any work. Every count of the command line
+    (``--steps``, ``--samples``, ``-n``, ``--seeds``, ``--batches``, ...) and its seeds
+    (:func:`seed_arg`) are read with it, so each is refused the same way."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text.strip(), 10)
+        except ValueError:  # not an integer (also '1e3', '0x10', 5000-digit strings)
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text!r}")
+        return value
+
+    parse.__name__ = "int"
+    return parse
+
+
+#: The command line's seeds: an integer in [0, :data:`MAX_SEED`].
+seed_arg = count_arg(0, MAX_SEED)
+
+
+def real_arg(lo: float = -math.inf, *, lo_open: bool = False) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number ≥ ``lo`` (> ``lo`` with ``lo_open``), else the
+    one-line usage error ``argument --flag: expected a finite number > 0, got 'nan'``."""
+    if lo == -math.inf:
+        what = "a finite number"
+    else:
+        what = f"a finite number {'>' if lo_open else '≥'} {lo:g}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not math.isfinite(value) or value < lo or (lo_open and value == lo):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return value
+
+    parse.__name__ = "float"
+    return parse
 
 
 def seeded_sample(model: Any, n: int, seed: int | torch.Generator) -> Any:

@@ -13,6 +13,7 @@ best; diversity (mean pairwise Chamfer) of the first 16.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,11 +23,17 @@ import numpy as np
 
 from mace import _validate as v
 from mace import data, plots, priors, tasks
-from mace.domains._base import Domain, Observation, Run
-from mace.domains._common import CloudDomainMixin, cloud_metrics, save_clouds, seeded_sample
+from mace.domains._base import Domain, Observation, Run, file_part
+from mace.domains._common import (
+    CloudDomainMixin,
+    cloud_metrics,
+    real_arg,
+    save_clouds,
+    seeded_sample,
+)
 from mace.schedule import Schedule
 
-__all__ = ["DOMAIN", "LEVEL", "SCHEDULE", "CompletionDomain", "CutBox"]
+__all__ = ["DOMAIN", "LEVEL", "MAX_OBSERVED_POINTS", "SCHEDULE", "CompletionDomain", "CutBox"]
 
 #: The level of the event S ≥ level that ``method="subset"`` conditions on, by the rule of
 #: ``scripts/domain_levels.py``: the largest level whose prior probability is ≥ 1e-3 on 95%
@@ -37,6 +44,13 @@ LEVEL = 0.57
 SCHEDULE = Schedule(
     steps=4000, samples=256, resample_every=128, batch=128, quantile=1 / 32, lr=1e-3, level=LEVEL
 )
+
+#: The most points of an observed cloud that :meth:`CompletionDomain.load_observation` keeps
+#: (``mace infer completion``): a bigger scan is cut to a random subset of this many points
+#: (seeded, the same file gives the same subset), with a warning. The samples have 2048
+#: points; 8192 observed points keep a tuning step's cost near the held-out observations'
+#: (a 10^6-point scan made ``infer --steps 1`` run for minutes).
+MAX_OBSERVED_POINTS = 8192
 
 
 @dataclass(frozen=True)
@@ -72,15 +86,22 @@ class CompletionDomain(CloudDomainMixin, Domain):
     observation_help: ClassVar[str] = (
         "FILE: a partial cloud, .ply / .pcd / .xyz / .npy. Give the cut plane with --plane "
         "NX NY NZ OFFSET (kept side: normal · p > offset) if it is known; without it the score "
-        "is exp(-tau * one-sided Chamfer from the scan to the whole sample)."
+        "is exp(-tau * one-sided Chamfer from the scan to the whole sample). A cloud of more "
+        f"than {MAX_OBSERVED_POINTS} points is cut to a random {MAX_OBSERVED_POINTS} of them "
+        "(with a warning)."
     )
+
+    def __post_init__(self) -> None:
+        for name in ("k", "draws", "components"):
+            v.positive_int(name, getattr(self, name))
+        v.positive_real("tau", self.tau)
 
     def add_arguments(self, parser: Any, command: str) -> None:
         if command == "infer":
             parser.add_argument(
                 "--plane",
                 nargs=4,
-                type=float,
+                type=real_arg(),
                 default=None,
                 metavar=("NX", "NY", "NZ", "OFFSET"),
                 help="the cut plane of the scan, if known",
@@ -155,7 +176,7 @@ class CompletionDomain(CloudDomainMixin, Domain):
                 observation=o.partial,
                 suptitle=f"{what}: 8 samples, mean score {score:.3f}",
             )
-            name = "prior" if m == "prior" else ("posterior" if m == "mace" else f"posterior-{m}")
+            name = {"prior": "prior", "mace": "posterior"}.get(m, f"posterior-{file_part(m)}")
             files.append(plots.save(fig, out / f"{name}.png"))
         for m, pop, level in self.populations(runs):
             fig, _ = plots.plot_clouds(
@@ -164,19 +185,46 @@ class CompletionDomain(CloudDomainMixin, Domain):
                 suptitle=f"{self.label(m)} population: 8 of {len(pop)} samples of the prior "
                 f"given score ≥ {level:.3g}",
             )
-            files.append(plots.save(fig, out / f"population-{m}.png"))
+            files.append(plots.save(fig, out / f"population-{file_part(m)}.png"))
         files += self.score_figures(runs, out, f"completion, {o.name}")
         return files
 
-    def load_observation(self, path: str | Path, plane: Any = None, **options: Any) -> Observation:
+    def load_observation(
+        self,
+        path: str | Path,
+        plane: Any = None,
+        *,
+        max_points: int = MAX_OBSERVED_POINTS,
+        **options: Any,
+    ) -> Observation:
         """A partial cloud from a .ply / .pcd / .xyz / .npy file. ``plane`` — a
         :class:`mace.data.Plane` or ``(normal, offset)`` — is the cut that produced it, when
-        known; without it the score is the one-sided Chamfer from the scan to the sample."""
+        known; without it the score is the one-sided Chamfer from the scan to the sample.
+        A cloud of more than ``max_points`` points (:data:`MAX_OBSERVED_POINTS`) is cut to a
+        random ``max_points`` of them (the same file gives the same subset), with a warning
+        on stderr; reading a file over 16 MB says so first."""
+        max_points = v.positive_int("max_points", max_points)
         if plane is not None and not isinstance(plane, data.Plane):
             normal, offset = plane
             plane = data.Plane(np.asarray(normal, dtype=np.float64), float(offset))
+        path = Path(path)
+        try:
+            size = path.stat().st_size if path.is_file() else 0
+        except OSError:
+            size = 0
+        if size > 16 * 2**20:
+            print(f"reading {path} ({size / 2**20:.0f} MB) ...", file=sys.stderr, flush=True)
         partial = data.read_cloud(path, **options)
-        return CutBox(name=Path(path).name, group="observed", partial=partial, plane=plane)
+        if len(partial) > max_points:
+            keep = np.random.default_rng(0).choice(len(partial), max_points, replace=False)
+            print(
+                f"warning: {path.name}: {len(partial)} points, more than the {max_points} "
+                f"mace tunes to: using a random {max_points} of them",
+                file=sys.stderr,
+                flush=True,
+            )
+            partial = np.ascontiguousarray(partial[np.sort(keep)])
+        return CutBox(name=path.name, group="observed", partial=partial, plane=plane)
 
     def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
         return save_clouds(samples, out)

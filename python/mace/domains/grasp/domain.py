@@ -15,6 +15,7 @@ diversity (mean pairwise Chamfer) of the first 16.
 
 from __future__ import annotations
 
+import importlib
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -25,8 +26,14 @@ import torch
 
 from mace import _validate as v
 from mace import baselines, data, plots, priors, tasks
-from mace.domains._base import Domain, Observation, Run
-from mace.domains._common import CloudDomainMixin, cloud_metrics, save_clouds, seeded_sample
+from mace.domains._base import Domain, Observation, Run, file_part
+from mace.domains._common import (
+    CloudDomainMixin,
+    cloud_metrics,
+    count_arg,
+    save_clouds,
+    seeded_sample,
+)
 from mace.models.cvae import contact_condition
 from mace.schedule import Schedule
 
@@ -43,6 +50,8 @@ SCHEDULE = Schedule(
 )
 #: The finger layouts of the experiments.
 LAYOUTS = ("default", "ood")
+#: The most samples per method and object of ``mace eval grasp --samples``.
+MAX_DRAWS = 4096
 
 
 @dataclass(frozen=True)
@@ -80,6 +89,13 @@ class GraspDomain(CloudDomainMixin, Domain):
     components: int = 8
     radius: float = 0.04
 
+    def __post_init__(self) -> None:
+        for layout in self.layouts:
+            v.choice("layouts", layout, LAYOUTS)
+        v.positive_int("draws", self.draws)
+        v.positive_int("components", self.components)
+        v.positive_real("radius", self.radius)
+
     def label(self, method: str) -> str:
         return "CVAE" if method == "cvae" else super().label(method)
 
@@ -104,9 +120,9 @@ class GraspDomain(CloudDomainMixin, Domain):
             )
             parser.add_argument(
                 "--samples",
-                type=int,
+                type=count_arg(1, MAX_DRAWS),
                 default=None,
-                help=f"samples per method and object (default {self.draws})",
+                help=f"samples per method and object (default {self.draws}, at most {MAX_DRAWS})",
             )
 
     def from_arguments(self, args: Any, command: str) -> tuple[Domain, dict[str, Any]]:
@@ -124,7 +140,7 @@ class GraspDomain(CloudDomainMixin, Domain):
         seed = v.nonneg_int("seed", seed)
         for layout in self.layouts:
             v.choice("layouts", layout, LAYOUTS)
-        clouds = data.airplanes(seed + n, seed=data.HELDOUT_SEED)[seed:]
+        clouds = [_heldout_airplane(seed + i) for i in range(n)]
         return [
             Grasp(
                 name=f"airplane {seed + i}, {layout} fingers",
@@ -196,7 +212,7 @@ class GraspDomain(CloudDomainMixin, Domain):
                 fingers=fingers,
                 suptitle=f"{what}, {o.group}: 8 samples, mean score {score:.3f}",
             )
-            files.append(plots.save(fig, out / f"{names.get(m, f'posterior-{m}')}.png"))
+            files.append(plots.save(fig, out / f"{names.get(m, f'posterior-{file_part(m)}')}.png"))
         for m, pop, level in self.populations(runs):
             fig, _ = plots.plot_clouds(
                 getattr(pop, "points", pop),
@@ -204,7 +220,7 @@ class GraspDomain(CloudDomainMixin, Domain):
                 suptitle=f"{self.label(m)} population, {o.group}: 8 of {len(pop)} samples of "
                 f"the prior given score ≥ {level:.3g}",
             )
-            files.append(plots.save(fig, out / f"population-{m}.png"))
+            files.append(plots.save(fig, out / f"population-{file_part(m)}.png"))
         files += self.score_figures(runs, out, f"grasp, {o.name}")
         return files
 
@@ -221,6 +237,16 @@ class GraspDomain(CloudDomainMixin, Domain):
 
     def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
         return save_clouds(samples, out)
+
+
+def _heldout_airplane(i: int) -> Any:
+    """Airplane ``i`` of the held-out stream, ``data.airplanes(i + 1,
+    seed=data.HELDOUT_SEED)[i]``, made alone (each airplane has its own random streams), so
+    a large ``seed`` does not build every airplane before it."""
+    planes = importlib.import_module("mace.data.airplanes")  # the module, not the function
+    shape_rng, point_rng = planes._streams(data.HELDOUT_SEED, i)
+    mesh = planes.airplane_mesh(planes.random_params(shape_rng))
+    return planes.sample_surface(mesh, 2048, point_rng).astype("float32")
 
 
 _CVAE: list[Any] = []

@@ -45,7 +45,8 @@ import torch
 
 from mace import _validate as v
 from mace import baselines, data, plots, priors
-from mace.domains._base import Domain, Observation, Run
+from mace.domains._base import Domain, Observation, Run, file_part
+from mace.domains._common import count_arg, real_arg
 from mace.schedule import Schedule
 from mace.tasks import ReachTask, Scene, scenes
 
@@ -78,6 +79,17 @@ SCHEDULES: dict[str, Schedule] = {
 CLUSTER_RADIUS = 0.5
 #: The paper's scenes, by the name the CLI, :mod:`mace.tasks.scenes` and ``Scene.name`` use.
 SCENES = ("wall", "window", "box")
+#: The most configurations one evaluation draws per model, ``batches · batch_size`` (the
+#: paper's 20 × 4096 is 81,920; 2^22 float64 configurations of 7 joints are 235 MB).
+MAX_DRAWN = 2**22
+#: Upper bounds of the reach domain's command-line counts (see ``mace demo reach --help``).
+MAX_COUNTS = {
+    "batches": 1000,
+    "batch_size": 65536,
+    "restarts": 10_000,
+    "refine_starts": 1000,
+    "mace_restarts": 100,
+}
 #: Camera ``(distance, yaw, pitch)`` of the rendered figures per scene: the wall from the
 #: side, the window and the box from where their openings show.
 CAMERAS: dict[str, tuple[float, float, float]] = {
@@ -141,38 +153,48 @@ class ReachDomain(Domain):
             default = "wall" if command == "demo" else "all three"
             parser.add_argument("--scene", choices=SCENES, default=None, help=f"default {default}")
         parser.add_argument(
-            "--batches", type=int, default=None, help=f"evaluation batches (default {self.batches})"
+            "--batches",
+            type=count_arg(1, MAX_COUNTS["batches"]),
+            default=None,
+            help=f"evaluation batches (default {self.batches}, at most {MAX_COUNTS['batches']})",
         )
         parser.add_argument(
             "--batch-size",
-            type=int,
+            type=count_arg(1, MAX_COUNTS["batch_size"]),
             default=None,
-            help=f"configurations per batch (default {self.batch_size})",
+            help=f"configurations per batch (default {self.batch_size}, at most "
+            f"{MAX_COUNTS['batch_size']}; batches x batch size at most {MAX_DRAWN})",
         )
         parser.add_argument(
             "--restarts",
-            type=int,
+            type=count_arg(1, MAX_COUNTS["restarts"]),
             default=None,
-            help=f"numerical solver restarts (default {self.restarts})",
+            help=f"numerical solver restarts (default {self.restarts}, at most "
+            f"{MAX_COUNTS['restarts']})",
         )
         parser.add_argument(
             "--refine-starts",
-            type=int,
+            type=count_arg(1, MAX_COUNTS["refine_starts"]),
             default=None,
-            help=f"starts of the refinement (default {self.refine_starts})",
+            help=f"starts of the refinement (default {self.refine_starts}, at most "
+            f"{MAX_COUNTS['refine_starts']})",
         )
         parser.add_argument(
-            "--tol", type=float, default=None, help=f"solver tolerance, m (default {self.tol:g})"
+            "--tol",
+            type=real_arg(0.0, lo_open=True),
+            default=None,
+            help=f"solver tolerance, m (default {self.tol:g})",
         )
         parser.add_argument(
             "--mace-restarts",
-            type=int,
+            type=count_arg(1, MAX_COUNTS["mace_restarts"]),
             default=None,
-            help=f"independent MACE tunings, the best kept (default {self.mace_restarts})",
+            help=f"independent MACE tunings, the best kept (default {self.mace_restarts}, at "
+            f"most {MAX_COUNTS['mace_restarts']})",
         )
         parser.add_argument(
             "--threads",
-            type=int,
+            type=count_arg(1, 1024),
             default=1,
             help="torch threads (default 1: on a busy 2-core CPU two threads ran 3-6x slower)",
         )
@@ -194,12 +216,22 @@ class ReachDomain(Domain):
     def __post_init__(self) -> None:
         for s in self.scenes:
             v.choice("scene", s, SCENES)
-        for name in ("batches", "batch_size", "restarts", "refine_starts", "mace_restarts"):
-            v.positive_int(name, getattr(self, name))
+        for name, top in MAX_COUNTS.items():
+            v.bounded_int(name, getattr(self, name), 1, top, f"an integer ≤ {top}")
+        if self.batches * self.batch_size > MAX_DRAWN:
+            raise v.fail(
+                "batch_size",
+                f"batches · batch_size ≤ {MAX_DRAWN} (batches = {self.batches})",
+                self.batch_size,
+            )
         v.positive_real("tol", self.tol)
 
     @property  # type: ignore[misc]
     def eval_observations(self) -> int:  # type: ignore[override]
+        return len(self.scenes)
+
+    @property  # type: ignore[misc]
+    def max_observations(self) -> int:  # type: ignore[override]
         return len(self.scenes)
 
     def label(self, method: str) -> str:
@@ -362,13 +394,20 @@ class ReachDomain(Domain):
         o = _reach(observation)
         sc = o.scene
         checker = self.task(o).checker
+        # the paper's scenes prefix their figures with their name; a scene read from a file
+        # never names a file (its "name" could be "../elsewhere"): plain prior.png, ...
+        prefix = f"{sc.name}_" if sc.name in SCENES else ""
         files = []
         for m, r in runs.items():
             if r.samples is None or not callable(getattr(r.output, "sample", None)):
                 continue  # the figures show the models' draws
             q = self.best_configurations(r.samples, o)
             q = q[np.all(np.isfinite(q), axis=1)][:4]
-            name = "prior" if m == "prior" else ("posterior" if m == "mace" else f"posterior-{m}")
+            name = (
+                "prior"
+                if m == "prior"
+                else ("posterior" if m == "mace" else f"posterior-{file_part(m)}")
+            )
             what = "prior" if m == "prior" else f"posterior ({self.label(m)})"
             within = self.sample_metrics(r.samples, o)[f"within {self.tol * 1000:g} mm"]
             title = (
@@ -378,7 +417,7 @@ class ReachDomain(Domain):
             if len(q) == 0:
                 title += " (no collision-free sample)"
             fig, _ = plots.plot_arms(checker, q, sc.target, title=title)
-            files.append(plots.save(fig, out / f"{sc.name}_{name}.png"))
+            files.append(plots.save(fig, out / f"{prefix}{name}.png"))
             fig, _ = plots.render_arms(
                 sc.robot,
                 sc.obstacles,
@@ -387,7 +426,7 @@ class ReachDomain(Domain):
                 title=title,
                 camera=CAMERAS.get(sc.name, (1.6, 35.0, -25.0)),
             )
-            files.append(plots.save(fig, out / f"{sc.name}_{name}_render.png"))
+            files.append(plots.save(fig, out / f"{prefix}{name}_render.png"))
         for m, pop, _level in self.populations(runs):
             q = np.asarray(torch.as_tensor(pop).detach().cpu().double())
             lead = _cluster_leaders(q)[:4]
@@ -396,8 +435,8 @@ class ReachDomain(Domain):
                 f"{clusters(q)} distinct solutions (free, within 1 cm; {len(q)} samples)"
             )
             fig, _ = plots.plot_arms(checker, q[lead], sc.target, title=title)
-            files.append(plots.save(fig, out / f"{sc.name}_population-{m}.png"))
-        files += self.score_figures(runs, out, f"reach, {sc.name}", prefix=f"{sc.name}_")
+            files.append(plots.save(fig, out / f"{prefix}population-{file_part(m)}.png"))
+        files += self.score_figures(runs, out, f"reach, {sc.name}", prefix=prefix)
         return files
 
     def load_observation(self, path: str | Path, **options: Any) -> Observation:
