@@ -841,19 +841,23 @@ def _samples_kind(
     return kind
 
 
-def _read_state(data: bytes, state_file: Path, kind: str) -> dict[str, Any]:
+def _read_state(data: bytes, state_file: Path) -> dict[str, Any]:
     state = torch_from_bytes(data, state_file)
     if not isinstance(state, dict):
         raise FormatError(f"{state_file}: expected a dict, got {type(state).__name__}",
                           path=str(state_file))  # fmt: skip
     tensors = state.get("model")
-    if not isinstance(tensors, dict) or not all(isinstance(k, str) for k in tensors):
+    if not isinstance(tensors, dict):
         raise FormatError(
             f"{state_file}: model: expected a dict of name → tensor, got {type(tensors).__name__}",
             path=str(state_file),
         )
-    if kind == "tunable_parameters" and not all(isinstance(t, Tensor) for t in tensors.values()):
-        raise FormatError(f"{state_file}: model: expected tensors", path=str(state_file))
+    for k, t in tensors.items():
+        if not isinstance(k, str) or not isinstance(t, Tensor) or t.layout != torch.strided:
+            raise FormatError(
+                f"{state_file}: model[{short(k, 60)}]: expected a tensor, got {type(t).__name__}",
+                path=str(state_file),
+            )
     return state
 
 
@@ -869,7 +873,7 @@ def load_result(cls: type, path: str | os.PathLike[str], model: Any) -> Any:
     read = {STATE_FILE: read_bytes(state_file), HISTORY_FILE: read_bytes(history_file)}
     verify_files(root, files, read)
     kind = meta["model_state"]
-    state = _read_state(read[STATE_FILE], state_file, kind)
+    state = _read_state(read[STATE_FILE], state_file)
     columns = history_from_bytes(read[HISTORY_FILE], history_file, History.COLUMNS)
     try:
         history = History(**columns)
