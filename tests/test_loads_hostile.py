@@ -278,6 +278,15 @@ def test_state_fields_of_the_wrong_type(
     assert torch.equal(model.mean, torch.zeros(2))  # untouched
 
 
+def test_model_tensors_of_another_kind_of_dtype(saves: dict[str, Path], tmp_path: Path) -> None:
+    for i, value in enumerate([torch.zeros(2, dtype=torch.complex64), torch.zeros(2).int()]):
+        d = craft(copy_of(saves, tmp_path / f"t{i}"), state=setter("mean", value, "model"))
+        model = Gaussian(2)
+        with pytest.raises(InputError, match="^model: .*mean is torch.float32"):
+            mace.TuneResult.load(d, model)
+        assert torch.equal(model.mean, torch.zeros(2))
+
+
 def test_population_fields_of_the_wrong_type(saves: dict[str, Path], tmp_path: Path) -> None:
     for i, (key, value) in enumerate(
         [("population", [1.0]), ("population_scores", [1.0]), ("population_scores", torch.zeros(1))]

@@ -559,6 +559,16 @@ def model_delta(model: Any, base: Any) -> tuple[str, dict[str, Tensor], bool]:
     return kind, changed, True
 
 
+def _same_kind(own: Tensor, saved: Tensor) -> bool:
+    """Whether ``saved`` can be copied into ``own`` without losing its meaning: floats into
+    floats (any precision), complex into complex, anything else of the very same dtype."""
+    if own.is_complex() or saved.is_complex():
+        return own.is_complex() and saved.is_complex()
+    if own.is_floating_point():
+        return saved.is_floating_point()
+    return own.dtype == saved.dtype
+
+
 def check_model(model: Any, kind: str, tensors: dict[str, Tensor], partial: bool = False) -> None:
     """Raise :class:`InputError` unless ``restore_model`` would succeed (touches nothing).
     ``partial``: ``tensors`` holds only the entries that differ from the model's."""
@@ -588,6 +598,11 @@ def check_model(model: Any, kind: str, tensors: dict[str, Tensor], partial: bool
                     f"model: does not match the saved state: {k} has shape "
                     f"{tuple(v.shape)}, the saved run has {got}"
                 )
+            if isinstance(v, Tensor) and not _same_kind(v, saved):
+                raise InputError(
+                    f"model: does not match the saved state: {k} is {v.dtype}, the saved run "
+                    f"has {saved.dtype}"
+                )
         return
     if kind != "tunable_parameters":
         raise FormatError(f"unknown model_state {kind!r} in the saved result")
@@ -605,6 +620,8 @@ def check_model(model: Any, kind: str, tensors: dict[str, Tensor], partial: bool
             raise InputError(
                 f"model: tunable parameter {i} has shape {tuple(p.shape)}, saved {got}"
             )
+        if not _same_kind(p, saved):
+            raise InputError(f"model: tunable parameter {i} is {p.dtype}, saved {saved.dtype}")
 
 
 def restore_model(model: Any, kind: str, tensors: dict[str, Tensor], partial: bool = False) -> None:
