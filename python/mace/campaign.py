@@ -588,6 +588,26 @@ class _Checkpoint:
             self._retune(i, f"its checkpoint cannot be read ({e})")
             return None
 
+    def _write_failure(self, i: int, dest: Path, e: RuntimeError) -> CheckpointError:
+        """torch.save reports a failed write without its errno: find it by writing a probe
+        of 1 MiB in the folder (removed at once)."""
+        probe = self.root / f".staging-obs-probe-{uuid.uuid4().hex[:12]}"
+        cause = f"torch.save could not write ({e})"
+        try:
+            _write_new(probe, bytes(1 << 20))
+        except OSError as p:
+            cause = _os_problem(p)
+        finally:
+            _remove(probe)
+        free = ""
+        with contextlib.suppress(OSError):
+            free = f"; {shutil.disk_usage(self.root).free:,} bytes free"
+        return CheckpointError(
+            f"checkpoint_dir: {str(self.root)!r}: cannot save observation {i}: {cause}"
+            f"{free} (a full disk, or a file size limit)",
+            path=str(dest),
+        )
+
     def save(self, i: int, result: Any, prior: Any) -> None:
         """Save task ``i``'s result; a ``state_dict`` model as its difference from the prior
         (whose digest ``campaign.json`` and the save's ``checkpoint.json`` hold).
@@ -624,15 +644,7 @@ class _Checkpoint:
             _remove(staging)
             if not _is_write_failure(e):
                 raise
-            free = ""
-            with contextlib.suppress(OSError):
-                free = f", {shutil.disk_usage(self.root).free:,} bytes free"
-            raise CheckpointError(
-                f"checkpoint_dir: {str(self.root)!r}: cannot save observation {i}: torch.save "
-                f"could not write its file ({e}{free}): the disk is full or a file size "
-                "limit was reached",
-                path=str(dest),
-            ) from e
+            raise self._write_failure(i, dest, e) from e
         except BaseException:
             _remove(staging)
             raise
