@@ -317,6 +317,11 @@ class _OverBudget(Exception):
         self.used = used
 
 
+def short(x: Any) -> str:
+    text = repr(x)
+    return text if len(text) <= 80 else text[:76] + " ..."
+
+
 def build_model(
     cls: Callable[..., Any],
     config: dict[str, Any],
@@ -327,7 +332,8 @@ def build_model(
     """``cls(**config)`` with the tensors ``state`` loaded, for a ``config`` and ``state``
     read from ``path``: a :class:`FormatError` naming the file unless ``config`` holds only
     arguments of ``cls``, builds a model (of at most twice the numbers ``state`` holds plus
-    :data:`BUILD_SLACK`: a config cannot make mace allocate more than the file warrants)
+    :data:`BUILD_SLACK`: a config cannot make mace allocate more than the file warrants; its
+    integers, sizes, are bounded by that number too, before anything is built)
     and ``state`` has exactly the model's entries (``ignore``: entries that derive from the
     config, dropped from ``state`` and recomputed), with the same shapes and kinds of dtype.
     """
@@ -341,6 +347,14 @@ def build_model(
                               path=str(path))  # fmt: skip
     held = sum(t.numel() for t in state.values())
     limit = 2 * held + BUILD_SLACK
+    for key, value in config.items():  # a size (layers, points, widths) above the numbers held
+        ints = value if isinstance(value, (list, tuple)) else [value]
+        if any(isinstance(v, int) and abs(v) > limit for v in ints):
+            raise FormatError(
+                f"{path}: config[{key!r}]: expected integers of at most {limit:,} (sizes of "
+                f"weights the file holds), got {short(value)}",
+                path=str(path),
+            )
     try:
         with _Budget(limit):
             model = cls(**config)
