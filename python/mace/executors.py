@@ -130,6 +130,8 @@ class RayExecutor:
         if address is None:
             kwargs.setdefault("include_dashboard", False)
         ray.init(address=address, **kwargs)
+        if address is None:
+            _watch_local_ray(ray)
         return ray
 
     def map(
@@ -176,6 +178,101 @@ class RayExecutor:
             # than cancelled: in Ray 2.61 a ray.cancel that races with a task's reply can
             # abort the driver ("Tried to complete task that was not pending").
             pending.clear()
+
+
+# --------------------------------------------------------------------------------------------
+# A local Ray instance dies with its driver
+# --------------------------------------------------------------------------------------------
+
+#: The watchdog of a local Ray instance (run with ``python -I -S``: the standard library
+#: only). It holds the read end of a pipe whose write end only the driver holds, and
+#: remembers every process of the instance (its node processes and their descendants, with
+#: their start times, looked at every second). When the pipe reads end-of-file the driver is
+#: gone — exited, or killed with SIGKILL — and every remembered process still alive (same
+#: pid, same start time: never a reused pid) is killed.
+_WATCHDOG = r"""
+import os, select, signal, sys
+fd, roots = int(sys.argv[1]), [int(p) for p in sys.argv[2].split(",") if p]
+def stat(pid):
+    try:
+        with open("/proc/%d/stat" % pid, "rb") as f:
+            return f.read().rsplit(b")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+known = {}
+def scan():
+    kids = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            st = stat(int(name))
+            if st is not None:
+                kids.setdefault(int(st[1]), []).append(int(name))
+    stack = list(roots)
+    while stack:
+        pid = stack.pop()
+        st = stat(pid)
+        if st is None:
+            continue
+        known.setdefault(pid, st[19])
+        stack.extend(k for k in kids.get(pid, ()) if k not in known)
+while True:
+    scan()
+    ready, _, _ = select.select([fd], [], [], 1.0)
+    if ready and not os.read(fd, 64):
+        break
+scan()
+for pid, started in known.items():
+    st = stat(pid)
+    if st is not None and st[19] == started:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+"""
+
+_WATCHDOGS: list[tuple[Any, int]] = []
+
+
+def _watch_local_ray(ray: Any) -> None:
+    """Start the watchdog (:data:`_WATCHDOG`) of the local Ray instance this process has
+    just started, so that none of its processes outlives the driver.
+
+    Ray fate-shares its node processes (GCS, raylet, ...) with the driver, but the raylet's
+    agents (``ray::DashboardAgent``, ``ray::RuntimeEnvAgent``), on finding the raylet dead
+    after a ``kill -9`` of the driver, first try to report it to the (dead) GCS, for 60 s.
+    Linux only (it reads ``/proc``); elsewhere, or when the node's processes cannot be
+    found, nothing is started.
+    """
+    import subprocess
+    import sys
+
+    if not os.path.isdir("/proc/self"):
+        return
+    try:
+        node = ray._private.worker._global_node
+        roots = sorted(
+            {p.process.pid for infos in node.all_processes.values() for p in infos if p.process}
+        )
+    except AttributeError:  # another Ray layout: no watchdog
+        return
+    if not roots or not getattr(node, "head", False):
+        return
+    r, w = os.pipe()
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-I", "-S", "-c", _WATCHDOG, str(r), ",".join(map(str, roots))],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            pass_fds=(r,),
+            start_new_session=True,  # a Ctrl-C to the driver's terminal does not stop it
+        )
+    except OSError:
+        os.close(w)
+        return
+    finally:
+        os.close(r)
+    _WATCHDOGS.append((proc, w))  # w stays open until this process ends
 
 
 def get_executor(executor: Any) -> Executor:
