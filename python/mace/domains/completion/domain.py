@@ -13,7 +13,9 @@ best; diversity (mean pairwise Chamfer) of the first 16.
 
 from __future__ import annotations
 
+import importlib
 import sys
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -214,9 +216,14 @@ class CompletionDomain(CloudDomainMixin, Domain):
             size = 0
         if size > 16 * 2**20:
             print(f"reading {path} ({size / 2**20:.0f} MB) ...", file=sys.stderr, flush=True)
-        partial = data.read_cloud(path, **options)
-        if len(partial) > max_points:
-            keep = np.random.default_rng(0).choice(len(partial), max_points, replace=False)
+        with warnings.catch_warnings():  # a big cloud is cut below, saying so
+            big = getattr(importlib.import_module("mace.data.io"), "LargeCloudWarning", None)
+            if big is not None:
+                warnings.simplefilter("ignore", big)
+            partial = data.read_cloud(path, **options)
+        if len(partial) > max_points:  # as read_cloud(max_points=...): seeded, in file order
+            rng = np.random.default_rng(options.get("seed", 0))
+            keep = rng.choice(len(partial), max_points, replace=False)
             print(
                 f"warning: {path.name}: {len(partial)} points, more than the {max_points} "
                 f"mace tunes to: using a random {max_points} of them",
