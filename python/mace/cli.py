@@ -226,8 +226,9 @@ def _add_domain_commands(
         help=d.title,
         description=(
             f"{d.title}. One held-out observation: {', '.join(map(d.label, d.demo_methods))} "
-            f"by default (--methods all: {', '.join(map(d.label, d.methods))}); prints the "
-            "table and the tuning's time split, writes PNG figures."
+            f"by default (--methods all: {', '.join(map(d.label, d.methods))}; the prior, the "
+            "reference, always runs); prints the table and the tuning's time split, writes PNG "
+            "figures."
         ),
     )
     _common(p, steps)
