@@ -81,6 +81,7 @@ def refused(argv: list[str], says: str, capsys: pytest.CaptureFixture[str]) -> s
         (["train", "boxes", "--seed", "-1"], "--seed: expected an integer in [0, "),
         (["train", "boxes", "--threads", "0"], "--threads: expected an integer in [1, 1024]"),
         (["train", "boxes", "--n-train", "100000"], "--n-train: expected n_train · points ≤"),
+        (["train", "panda-ik", "--n-train", "60000000"], "--n-train: expected n_train + n_"),
         (["train", "boxes", "--iterations", "1.5"], "--iterations: expected an integer, got"),
     ],
 )

@@ -35,6 +35,8 @@ _TRAIN = {
 MAX_STEPS = 1_000_000
 MAX_SEEDS = 1000
 MAX_REFERENCE_DRAWS = 10**7
+#: The most (configuration, end effector) pairs ``mace train panda-ik`` makes (~2 GB).
+MAX_IK_PAIRS = 50_000_000
 
 #: ``mace train`` integer options: ``(least, most)``. The most keep one run within memory
 #: (a model of 10^9 latent dimensions, 10^12 training clouds); the rest is checked by the
@@ -151,6 +153,12 @@ def _check_train(config: Any) -> None:
                         f"{name} · points ≤ {v.MAX_POINTS} (points = {config.points})",
                         n,
                     )
+        elif config.n_train + config.n_heldout > MAX_IK_PAIRS:  # the IK prior: its pairs
+            raise v.fail(
+                "n_train",
+                f"n_train + n_heldout ≤ {MAX_IK_PAIRS} (n_heldout = {config.n_heldout})",
+                config.n_train,
+            )
     except InputError as e:
         name, sep, rest = str(e).partition(":")
         named = sep and name.isidentifier()
