@@ -13,6 +13,7 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -385,6 +386,38 @@ def test_a_second_driver_on_the_folder_is_refused_naming_the_first(tmp_path: Pat
         with pytest.raises(CheckpointError, match=r"is in use by another campaign \(pid 4242"):
             run(ckpt)
     assert run(ckpt).resumed == [0, 1, 2]  # released with the file
+
+
+def test_drivers_racing_for_one_folder_never_collide(tmp_path: Path) -> None:
+    """Eight drivers (threads: each opens the lock on its own) start on one new folder at
+    once: each either runs or is refused with a CheckpointError; nothing raw, nothing left."""
+    ckpt = tmp_path / "c"
+    outcomes: list[Any] = []
+    barrier = threading.Barrier(8)
+
+    def driver() -> None:
+        barrier.wait()
+        try:
+            outcomes.append(run(ckpt, targets(2)))
+        except CheckpointError as e:
+            outcomes.append(e)
+        except BaseException as e:  # noqa: BLE001 - the test reports it
+            outcomes.append(e)
+
+    threads = [threading.Thread(target=driver) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    assert len(outcomes) == 8
+    ran = [c for c in outcomes if isinstance(c, mace.Campaign)]
+    refused = [e for e in outcomes if isinstance(e, CheckpointError)]
+    assert len(ran) + len(refused) == 8, [e for e in outcomes if not isinstance(e, mace.Campaign)]
+    assert ran and all("is in use by another campaign (pid" in str(e) for e in refused)
+    assert sorted(p.name for p in ckpt.iterdir()) == [
+        ".lock", "campaign.json", "obs-00000", "obs-00001"
+    ]  # fmt: skip
+    assert run(ckpt, targets(2)).resumed == [0, 1]
 
 
 DRIVER = """

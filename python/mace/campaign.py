@@ -586,7 +586,9 @@ class _Checkpoint:
             return TuneResult.load(folder, copy.deepcopy(model))
         except InputError as e:
             self._retune(i, f"its checkpoint cannot be read ({e})")
-            return None
+        except OSError as e:
+            self._retune(i, f"its checkpoint cannot be read ({_os_problem(e)})")
+        return None
 
     def _write_failure(self, i: int, dest: Path, e: RuntimeError) -> CheckpointError:
         """torch.save reports a failed write without its errno: find it by writing a probe
@@ -687,9 +689,19 @@ def tune_many(
         seeds: one seed per task (default ``0, 1, …``).
         checkpoint_dir: save each finished observation there at once
             (:meth:`~mace.TuneResult.save`, ``obs-00000`` …, under a ``campaign.json``
-            recording the arguments). A campaign restarted with the same arguments loads
-            what is done and tunes the rest, with the same results; a directory written with
-            other arguments is refused (:class:`CheckpointError`).
+            recording the arguments and the content digests of the prior and of every task).
+            A campaign restarted with the same arguments — in this process or another —
+            loads what is done and tunes the rest, with the same results; a directory
+            written with other arguments or for another prior is refused
+            (:class:`CheckpointError`). The folder is locked while the campaign runs: a
+            second driver on it is refused, naming the pid that holds it (the lock goes with
+            its process, even after ``kill -9``). A saved observation that is damaged,
+            unfinished, a file or a link, or another observation's save, is tuned again
+            with a warning (logger ``mace.campaign``). Leftovers of a killed driver are
+            removed; nothing is ever written through a link in the folder. Tasks must be
+            digestable: mace's own are; a task of your own is known by its fields (arrays,
+            tensors, numbers, strings, dataclasses, ...), or by its ``digest()`` /
+            ``__mace_digest__()`` method when it holds something without content (a lambda).
         progress: one progress bar over the observations (the tunings show none).
         **tune_kwargs: :func:`mace.tune`'s keyword arguments, except ``seed`` (use
             ``seeds``) and ``progress``.
@@ -702,7 +714,13 @@ def tune_many(
 
     Raises:
         InputError: a bad argument, named (``tasks``, ``seeds``, a ``tune`` keyword).
-        CheckpointError: ``checkpoint_dir`` holds another campaign.
+        CheckpointError: ``checkpoint_dir`` holds another campaign, is in use by another
+            driver, cannot take a task (one without a digest), or cannot be written. A save
+            that fails during the campaign (a full disk: the message names the folder and
+            the errno, e.g. ``ENOSPC``) stops it: the runs not yet finished are cancelled,
+            and the error's ``campaign`` holds every result tuned so far — the one whose
+            save failed included — marked ``interrupted``; the saved ones are on disk, and a
+            restart once there is room resumes from them.
     """
     from mace.tuning import _check_duck, resolve_arguments
 
