@@ -9,6 +9,7 @@ are crafted consistently (their checksums recomputed), as an attacker would.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -204,6 +205,126 @@ def test_other_batch_objects_are_saved_as_their_scores_only(tmp_path: Path) -> N
 
     kind, packed = _saves.pack_samples(Mine(torch.zeros(3, 2)))
     assert kind is None and packed is None
+
+
+@dataclasses.dataclass
+class UserSamples:
+    """A user's own batch type: two tensor fields, one row per sample."""
+
+    x: Tensor
+    tag: Tensor
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def __getitem__(self, i: Any) -> UserSamples:
+        return UserSamples(self.x[i], self.tag[i])
+
+
+class UserModel(Gaussian):
+    def sample(self, n: int) -> UserSamples:  # type: ignore[override]
+        x = super().sample(n)
+        return UserSamples(x, torch.arange(len(x), dtype=torch.float64)[:, None])
+
+    def log_prob(self, s: Any) -> Tensor:
+        return super().log_prob(s.x)
+
+
+class UserTarget:
+    def score(self, s: UserSamples) -> Tensor:
+        return torch.exp(-(s.x**2).sum(1))
+
+
+def _user_run(tmp_path: Path) -> tuple[Any, Path]:
+    torch.manual_seed(0)
+    result = mace.tune(UserModel(2), UserTarget(), progress=False, **KW)
+    return result, result.save(tmp_path / "run")
+
+
+@pytest.fixture
+def registered(monkeypatch: pytest.MonkeyPatch) -> str:
+    """UserSamples registered for one test (the registry restored after it)."""
+    monkeypatch.setattr(_saves, "SAMPLE_TYPES", dict(_saves.SAMPLE_TYPES))
+    monkeypatch.setattr(_saves, "_REGISTERED", dict(_saves._REGISTERED))
+    assert mace.register_sample_type(UserSamples) is UserSamples
+    return _saves.sample_kind(UserSamples)
+
+
+def test_a_registered_user_dataclass_round_trips_best(registered: str, tmp_path: Path) -> None:
+    result, path = _user_run(tmp_path)
+    meta = json.loads((path / "result.json").read_text())
+    assert meta["best_samples_kind"] == registered == f"dataclass:{__name__}:UserSamples"
+    loaded = mace.TuneResult.load(path, UserModel(2))
+    (a, sa), (b, sb) = loaded.best(3), result.best(3)
+    assert type(a) is UserSamples
+    assert torch.equal(a.x, b.x) and torch.equal(a.tag, b.tag) and torch.equal(sa, sb)
+    mace.register_sample_type(UserSamples)  # again: nothing changes
+    # crafted fields: missing, extra, rows that differ, a non-tensor
+    edits: list[tuple[Callable[[dict[str, Any]], Any], str]] = [
+        (lambda s: s["best_samples"].pop("tag"), "expected the fields x, tag"),
+        (lambda s: s["best_samples"].update(extra=torch.zeros(3)), "expected the fields x, tag"),
+        (lambda s: s["best_samples"].update(tag=torch.zeros(99, 1)), "one per sample"),
+    ]
+    for i, (edit, words) in enumerate(edits):
+        bad = craft(Path(shutil.copytree(path, tmp_path / f"bad{i}")), state=edit)
+        refused(lambda bad=bad: mace.TuneResult.load(bad, UserModel(2)), "state.pt", words)
+
+
+def test_register_sample_type_refuses_what_it_cannot_rebuild() -> None:
+    from mace.models.vae import LatentSamples
+
+    @dataclasses.dataclass
+    class NoInit:
+        x: Tensor
+        y: Tensor = dataclasses.field(init=False, default=None)  # type: ignore[assignment]
+
+    @dataclasses.dataclass
+    class Empty:
+        pass
+
+    for cls, words in [
+        (LatentSamples, "mace's own"),
+        (NoInit, "'y' is not an __init__ argument"),
+        (Empty, "no fields"),
+        (Evil, "expected a dataclass type"),
+        (UserSamples(torch.zeros(1), torch.zeros(1)), "expected a dataclass type"),
+    ]:
+        with pytest.raises(InputError, match=words):
+            mace.register_sample_type(cls)  # type: ignore[arg-type]
+    assert "dataclass:mace.models.vae:LatentSamples" in _saves.SAMPLE_TYPES
+
+
+def test_a_registered_type_holding_no_tensor_is_refused_at_save(registered: str) -> None:
+    with pytest.raises(InputError, match="samples.tag: expected a tensor"):
+        _saves.pack_samples(UserSamples(torch.zeros(3, 2), "no tensor"))  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="samples.tag: expected 3 rows"):
+        _saves.pack_samples(UserSamples(torch.zeros(3, 2), torch.zeros(2)))
+
+
+def test_an_unregistered_user_dataclass_is_refused_without_import(
+    registered: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _, path = _user_run(tmp_path)
+    # the loading process did not register it (and the module the save names is not imported)
+    monkeypatch.setattr(_saves, "SAMPLE_TYPES", {
+        k: f for k, f in _saves.SAMPLE_TYPES.items() if k != registered
+    })  # fmt: skip
+    monkeypatch.setattr(_saves, "_REGISTERED", {})
+    d = craft(
+        Path(shutil.copytree(path, tmp_path / "other")),
+        meta=setter("best_samples_kind", "dataclass:mace_user_mod_never_imported:UserSamples"),
+    )
+    for p in (path, d):
+        before = set(sys.modules)
+        e = refused(
+            lambda p=p: mace.TuneResult.load(p, UserModel(2)),
+            "result.json",
+            "best_samples",
+            "call mace.register_sample_type(UserSamples) before loading",
+        )
+        assert "never imports" in str(e)
+        assert set(sys.modules) == before, set(sys.modules) - before
+    assert "mace_user_mod_never_imported" not in sys.modules
 
 
 # -- part 3: state.pt --------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from mace import (
     tasks,
 )
 from mace._core import __version__
+from mace._saves import register_sample_type
 from mace.campaign import Campaign, tune_many
 from mace.errors import (
     FormatError,
@@ -54,6 +55,7 @@ __all__ = [
     "models",
     "num_threads",
     "priors",
+    "register_sample_type",
     "robots",
     "scoring",
     "set_num_threads",

@@ -21,7 +21,8 @@ nesting and integers (:mod:`mace._files`) and every field it has is type-checked
 in its ``files`` mapping must be plain names inside the save folder, of regular files of at
 most :data:`MAX_FILE_BYTES` bytes each (checked before they are hashed); ``state.pt`` must be
 a torch zip archive (never a legacy pickle) and is read with ``weights_only=True``; sample
-types are rebuilt only from :data:`SAMPLE_TYPES`, mace's own. Every problem is a
+types are rebuilt only from :data:`SAMPLE_TYPES`: mace's own, and the dataclasses the
+loading process registered in code with :func:`register_sample_type`. Every problem is a
 :class:`~mace.errors.FormatError` that names the file and the field.
 """
 
@@ -414,7 +415,7 @@ def load_checked(path: Path, map_location: Any = "cpu") -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------------
-# Samples: tensors or dataclasses of tensors (mace.models.LatentSamples)
+# Samples: tensors, mace.models.LatentSamples, or registered dataclasses of tensors
 # --------------------------------------------------------------------------------------------
 
 
@@ -447,10 +448,92 @@ def _latent_samples(fields: dict[str, Tensor], path: str, field: str) -> Any:
 #: The dataclass sample types a save may hold, by the kind string written for them (the
 #: format_version 1 spelling ``dataclass:<module>:<qualname>``) → the function that rebuilds
 #: one from its tensor fields. Nothing outside this table is rebuilt: the module a save names
-#: is never imported. Other batch objects are saved as their scores only.
+#: is never imported. It holds mace's own types and those the running process added with
+#: :func:`register_sample_type` (in code: a file never adds to it). Other batch objects are
+#: saved as their scores only.
 SAMPLE_TYPES: dict[str, Callable[[dict[str, Tensor], str, str], Any]] = {
     "dataclass:mace.models.vae:LatentSamples": _latent_samples,
 }
+#: The kinds of :data:`SAMPLE_TYPES` that are mace's own (never replaced by a registration).
+_OWN_SAMPLE_TYPES = frozenset(SAMPLE_TYPES)
+#: The classes :func:`register_sample_type` added, by kind.
+_REGISTERED: dict[str, type] = {}
+
+
+def sample_kind(cls: type) -> str:
+    """The kind string a save records for samples of the dataclass ``cls``."""
+    return f"dataclass:{cls.__module__}:{cls.__qualname__}"
+
+
+def register_sample_type(cls: type) -> type:
+    """Let :meth:`mace.TuneResult.save` keep best samples of your own dataclass ``cls``,
+    whose fields are all tensors with one row per sample, and :meth:`~mace.TuneResult.load`
+    rebuild them (as ``cls(**fields)``). Returns ``cls``, so it works as a decorator.
+
+    The registry lives in the running process: the process that loads a save must register
+    the class too (a save never adds to the registry, and nothing a save names is imported).
+    The save records the kind ``dataclass:<module>:<qualname>``; loading checks that the
+    saved fields are exactly ``cls``'s and that each is a tensor with one row per sample.
+    Registering the same class again does nothing; a new class of the same module and
+    qualname (a redefinition) replaces the old one.
+
+    Raises:
+        InputError: ``cls`` is not a dataclass type, has a field that ``__init__`` does not
+            take, has no fields, or has the name of one of mace's own sample types.
+    """
+    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+        raise InputError(f"cls: expected a dataclass type, got {short(cls)}")
+    kind = sample_kind(cls)
+    if kind in _OWN_SAMPLE_TYPES:
+        raise InputError(f"cls: {cls.__qualname__} is one of mace's own sample types ({kind})")
+    fields = dataclasses.fields(cls)
+    if not fields:
+        raise InputError(f"cls: {cls.__qualname__} has no fields (expected tensor fields)")
+    no_init = [f.name for f in fields if not f.init]
+    if no_init:
+        raise InputError(
+            f"cls: {cls.__qualname__}: field {no_init[0]!r} is not an __init__ argument, so "
+            "a loaded sample could not be rebuilt (expected tensor fields only)"
+        )
+    _REGISTERED[kind] = cls
+    SAMPLE_TYPES[kind] = lambda tensors, path, field: _registered_samples(cls, tensors, path, field)
+    return cls
+
+
+def _row_count(name: str, tensors: dict[str, Tensor]) -> int | str:
+    """The common number of rows of ``tensors``, or a message saying which field differs."""
+    rows = None
+    for key, t in tensors.items():
+        if not _plain_tensor(t):
+            return f"{name}.{key}: expected a tensor with one row per sample, got " + (
+                f"{t.dtype} {tuple(t.shape)}" if isinstance(t, Tensor) else type(t).__name__
+            )
+        if rows is None:
+            rows = int(t.shape[0])
+        elif t.shape[0] != rows:
+            return f"{name}.{key}: expected {rows} rows, one per sample, got {t.shape[0]}"
+    return 0 if rows is None else rows
+
+
+def _registered_samples(cls: type, fields: dict[str, Tensor], path: str, field: str) -> Any:
+    names = [f.name for f in dataclasses.fields(cls)]
+    if sorted(fields) != sorted(names):
+        raise FormatError(
+            f"{path}: {field}: expected the fields {', '.join(names)} of {cls.__qualname__}, "
+            f"got {', '.join(sorted(fields)[:8])}",
+            path=path,
+        )
+    rows = _row_count(field, fields)
+    if isinstance(rows, str):
+        raise FormatError(f"{path}: {rows}", path=path)
+    try:
+        return cls(**fields)
+    except Exception as e:  # noqa: BLE001 - the user's __post_init__ refusing saved tensors
+        raise FormatError(
+            f"{path}: {field}: {cls.__qualname__} refused the saved fields "
+            f"({type(e).__name__}: {str(e)[:200]})",
+            path=path,
+        ) from None
 
 
 def _plain_tensor(t: Any) -> bool:
@@ -460,17 +543,27 @@ def _plain_tensor(t: Any) -> bool:
 def pack_samples(x: Any) -> tuple[str | None, Any]:
     """``(kind, tensors)`` of a batch of samples, or ``(None, None)`` when it cannot be
     saved without pickling code: a tensor, or a dataclass of :data:`SAMPLE_TYPES`, saved as
-    its tensor fields (after its own ``detach()``, which drops caches); its other fields get
-    their defaults on load."""
+    its tensor fields (mace's own after their ``detach()``, which drops caches; their other
+    fields get their defaults on load). A registered dataclass must hold only tensors with
+    one row per sample (:class:`InputError` otherwise)."""
     if x is None:
         return None, None
     if isinstance(x, Tensor):
         return "tensor", x.detach().cpu().clone()
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         cls = type(x)
-        kind = f"dataclass:{cls.__module__}:{cls.__qualname__}"
-        if kind not in SAMPLE_TYPES:
+        kind = sample_kind(cls)
+        if kind not in SAMPLE_TYPES or _REGISTERED.get(kind, cls) is not cls:
             return None, None
+        if kind in _REGISTERED:
+            fields = {f.name: getattr(x, f.name) for f in dataclasses.fields(x)}
+            rows = _row_count("samples", fields)
+            if isinstance(rows, str):
+                raise InputError(
+                    f"{rows} (a {cls.__qualname__}, registered with mace.register_sample_type, "
+                    "must hold only tensors with one row per sample)"
+                )
+            return kind, {k: t.detach().cpu().clone() for k, t in fields.items()}
         detach = getattr(x, "detach", None)
         if callable(detach):
             x = detach()
@@ -481,6 +574,9 @@ def pack_samples(x: Any) -> tuple[str | None, Any]:
         }
         return kind, fields
     return None, None
+
+
+_QUALNAME = re.compile(r"[A-Za-z_][\w.<>]{0,99}", re.ASCII)
 
 
 def unpack_samples(
@@ -503,9 +599,18 @@ def unpack_samples(
     rebuild = SAMPLE_TYPES.get(kind) if isinstance(kind, str) else None
     if rebuild is None:
         known = ", ".join(repr(k) for k in ("tensor", *SAMPLE_TYPES))
+        parts = kind.split(":") if isinstance(kind, str) else []
+        if len(parts) == 3 and parts[0] == "dataclass" and _QUALNAME.fullmatch(parts[2]):
+            advice = (
+                f"call mace.register_sample_type({parts[2]}) before loading; mace "
+                "rebuilds only its own and registered sample types and never imports a module "
+                "a save names"
+            )
+        else:
+            advice = "mace rebuilds only its own and registered sample types and never imports "
+            advice += "a module a save names"
         raise FormatError(
-            f"{meta_file}: {field}: expected one of {known}, got {short(kind)} (mace rebuilds "
-            "only its own sample types and never imports a module a save names)",
+            f"{meta_file}: {field}: expected one of {known}, got {short(kind)} ({advice})",
             path=meta_file,
         )
     if (

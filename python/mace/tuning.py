@@ -462,8 +462,10 @@ class TuneResult:
         The layout (format_version 1) is documented in :mod:`mace._saves`: ``result.json``
         (arguments, flags, timings, subset outcome, restarts, and the SHA-256 of the other
         files), ``history.npz`` and ``state.pt`` (readable with
-        ``torch.load(weights_only=True)``). The best samples are saved when they are tensors
-        or dataclasses of tensors (:class:`~mace.models.LatentSamples`). The model's tensors
+        ``torch.load(weights_only=True)``). The best samples are saved when they are tensors,
+        mace's own sample types (:class:`~mace.models.LatentSamples`) or dataclasses of
+        tensors registered with :func:`mace.register_sample_type` (in the loading process
+        too); other samples are saved as their scores only. The model's tensors
         are its ``state_dict()`` when it has ``state_dict`` and ``load_state_dict``,
         otherwise its ``tunable_parameters()`` by position. No code is pickled:
         :meth:`load` needs a freshly built model of the same kind.
@@ -1171,7 +1173,8 @@ class _BestBuffer:
             if self.unsaved is not None:
                 raise RuntimeError(
                     f"the best samples (a {self.unsaved}) were not saved with this run: "
-                    "only tensors and dataclasses of tensors are"
+                    "only tensors, mace's own sample types (LatentSamples) and dataclasses "
+                    "registered with mace.register_sample_type(cls) are"
                 )
             raise RuntimeError("no samples were scored before the run stopped")
         order = torch.sort(scores, descending=True, stable=True).indices[:n]
