@@ -715,11 +715,21 @@ def test_shipped_prior_loaders_refuse_hostile_files(
     ik = _payload(_ik, tmp_path)
     ik["config"]["cond_center"] = "here"
     torch.save(ik, tmp_path / "panda-ik.pt")
+    cvae = _payload(_cvae, tmp_path)
+    cvae["config"]["no_such_argument"] = 1
+    torch.save(cvae, tmp_path / "airplanes-cvae.pt")
     monkeypatch.setattr(priors, "WEIGHTS_DIR", tmp_path)
     priors.read_file.cache_clear()
     try:
         refused(lambda: priors.load_vae("boxes.pt"), "boxes.pt", "not a readable torch file")
         refused(lambda: priors.load_ik("panda-ik.pt"), "panda-ik.pt", "cond_center")
+        refused(lambda: mace.baselines.load("airplanes-cvae"), "airplanes-cvae.pt",
+                "config", "no_such_argument")  # fmt: skip
+        cvae["config"].pop("no_such_argument")
+        cvae["config"]["latent_dim"] = 5  # weights of another shape
+        torch.save(cvae, tmp_path / "airplanes-cvae.pt")
+        priors.read_file.cache_clear()
+        refused(lambda: mace.baselines.load("airplanes-cvae"), "airplanes-cvae.pt")
         for name in ("../boxes.pt", "/etc/passwd", ""):
             with pytest.raises(InputError, match="^filename: "):
                 priors.load_ik(name)

@@ -51,13 +51,14 @@ def load(name: str) -> Any:
     """A fresh copy of the shipped baseline model ``name`` (one of :data:`SHIPPED`): for
     ``"airplanes-cvae"`` the frozen :class:`~mace.models.ContactCVAE` in eval mode."""
     from mace import _validate
+    from mace._weights import build_model
     from mace.models.cvae import WEIGHTS_KIND, ContactCVAE
-    from mace.priors import read_file
+    from mace.priors import WEIGHTS_DIR, read_file
 
     _validate.choice("name", name, SHIPPED)
-    config, state, metadata = read_file(f"{name}.pt", WEIGHTS_KIND)
-    model = ContactCVAE.from_config(config)
-    model.load_state_dict(state)
+    filename = f"{name}.pt"
+    config, state, metadata = read_file(filename, WEIGHTS_KIND)
+    model = build_model(ContactCVAE, config, state, WEIGHTS_DIR / filename)
     model.metadata = dict(metadata)
     model.requires_grad_(False)
     return model.eval()
