@@ -301,6 +301,81 @@ def test_an_edited_checkpoint_entry_is_tuned_again(
     assert "observation 2: its checkpoint.json cannot be read" in caplog.text
 
 
+def test_fields_of_the_wrong_type_in_campaign_json_are_refused_naming_them(
+    tmp_path: Path,
+) -> None:
+    ckpt = tmp_path / "c"
+    run(ckpt)
+    good = json.loads((ckpt / "campaign.json").read_text())
+
+    def edit(doc: dict[str, Any], key: str, value: Any) -> dict[str, Any]:
+        doc = json.loads(json.dumps(doc))
+        *path, last = key.split(".")
+        under = doc
+        for k in path:
+            under = under[k]
+        if value is KeyError:
+            del under[last]
+        else:
+            under[last] = value
+        return doc
+
+    cases: list[tuple[Any, str]] = [
+        (edit(good, "digests", ["a", "b"]), "digests: expected an object, got ['a', 'b']"),
+        (edit(good, "digests", None), "digests: expected an object, got None"),
+        (edit(good, "digests.tasks", {"0": "x"}), "digests.tasks: expected a list of strings"),
+        (edit(good, "digests.tasks", [1, 2, 3]), "digests.tasks: expected a list of strings"),
+        (edit(good, "digests.prior", 7), "digests.prior: expected a string, got 7"),
+        (edit(good, "digests.tune arguments", KeyError), "digests.tune arguments: missing"),
+        (edit(good, "tasks", "3"), "tasks: expected an integer ≥ 1, got '3'"),
+        (edit(good, "tasks", True), "tasks: expected an integer ≥ 1, got True"),
+        (edit(good, "seeds", [0, "1", 2]), "seeds: expected a list of integer seeds"),
+        (edit(good, "seeds", {"0": 0}), "seeds: expected a list of integer seeds"),
+        (edit(good, "restarts", 1.0), "restarts: expected an integer ≥ 1, got 1.0"),
+        (edit(good, "arguments", KeyError), "arguments: missing"),
+        (edit(good, "format", ["mace-campaign/2"]), "format: expected a string"),
+        (edit(good, "format", KeyError), "format: missing"),
+        (["mace-campaign/2"], "campaign.json: expected a JSON object, got ['mace-campaign/2']"),
+        ("mace-campaign/2", "campaign.json: expected a JSON object"),
+    ]
+    for doc, words in cases:
+        (ckpt / "campaign.json").write_text(json.dumps(doc))
+        with pytest.raises(CheckpointError) as e:
+            run(ckpt)
+        assert words in str(e.value) and "campaign.json" in str(e.value), (words, str(e.value))
+        assert type(e.value) is CheckpointError
+    (ckpt / "campaign.json").write_text(json.dumps(good))
+    assert run(ckpt).resumed == [0, 1, 2]
+
+
+def test_fields_of_the_wrong_type_in_checkpoint_json_are_tuned_again(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    ckpt = tmp_path / "c"
+    first = run(ckpt, targets(6))
+    edits = {
+        1: ("observation", "1"),
+        2: ("seed", [2]),
+        3: ("result.json", "0" * 63),
+        4: ("task", {"digest": "x"}),
+        5: ("prior", None),
+    }
+    for i, (key, value) in edits.items():
+        entry = ckpt / f"obs-{i:05d}" / "checkpoint.json"
+        doc = json.loads(entry.read_text())
+        doc[key] = value
+        entry.write_text(json.dumps(doc))
+    with caplog.at_level(logging.WARNING, logger="mace.campaign"):
+        again = run(ckpt, targets(6))
+    assert again.resumed == [0]
+    for i, (key, _) in edits.items():
+        assert f"observation {i}: its checkpoint.json is damaged or was edited ({key}:" in (
+            caplog.text
+        )
+    for a, b in zip(first, again, strict=True):
+        same(a, b)
+
+
 # --------------------------------------------------------------------------------------------
 # Links never make mace write outside the folder
 # --------------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ import shutil
 import stat
 import time
 import uuid
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -281,6 +281,59 @@ def _write_new(path: Path, data: bytes) -> None:
         os.close(fd)
 
 
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_str(x: Any) -> bool:
+    return isinstance(x, str)
+
+
+#: The fields of ``campaign.json`` (format 2) with what each must be: read from a file that
+#: may have been edited, each is type-checked before it is compared.
+_CAMPAIGN_FIELDS: dict[str, tuple[str, Callable[[Any], bool]]] = {
+    "format": ("a string", _is_str),
+    "tasks": ("an integer ≥ 1", lambda x: _is_int(x) and x >= 1),
+    "seeds": ("a list of integer seeds", lambda x: isinstance(x, list) and all(map(_is_int, x))),
+    "restarts": ("an integer ≥ 1", lambda x: _is_int(x) and x >= 1),
+    "arguments": ("an object", lambda x: isinstance(x, dict)),
+    "digests": ("an object", lambda x: isinstance(x, dict)),
+}
+#: The fields of ``campaign.json``'s ``digests``.
+_DIGEST_FIELDS: dict[str, tuple[str, Callable[[Any], bool]]] = {
+    "tune arguments": ("a string", _is_str),
+    "prior": ("a string", _is_str),
+    "tasks": ("a list of strings", lambda x: isinstance(x, list) and all(map(_is_str, x))),
+}
+#: The fields of an observation's ``checkpoint.json``.
+_ENTRY_FIELDS: dict[str, tuple[str, Callable[[Any], bool]]] = {
+    "format": ("a string", _is_str),
+    "observation": ("an integer", _is_int),
+    "seed": ("an integer", _is_int),
+    "restarts": ("an integer", _is_int),
+    "task": ("a string", _is_str),
+    "prior": ("a string", _is_str),
+    "tune arguments": ("a string", _is_str),
+    _saves.META_FILE: (
+        "a SHA-256 hex digest",
+        lambda x: isinstance(x, str) and len(x) == 64 and all(c in "0123456789abcdef" for c in x),
+    ),
+}
+
+
+def _field_problem(
+    doc: dict[str, Any], fields: dict[str, tuple[str, Callable[[Any], bool]]], under: str = ""
+) -> str | None:
+    """The first field of ``doc`` that is missing or not what ``fields`` says, as
+    ``"key: expected …, got …"``; None when all are."""
+    for key, (what, ok) in fields.items():
+        if key not in doc:
+            return f"{under}{key}: missing"
+        if not ok(doc[key]):
+            return f"{under}{key}: expected {what}, got {_saves.short(doc[key])}"
+    return None
+
+
 class _Checkpoint:
     """``checkpoint_dir``: ``campaign.json`` (the arguments and their digests), ``.lock``
     (held by the driver using it) and one :meth:`~mace.TuneResult.save` folder per finished
@@ -467,6 +520,21 @@ class _Checkpoint:
             raise CheckpointError(
                 f"{file}: expected {e.expected}, got {e.got}", path=str(file)
             ) from None
+        if not isinstance(old, dict):
+            raise CheckpointError(
+                f"{file}: expected a JSON object, got {_saves.short(old)}", path=str(file)
+            )
+        problem = _field_problem(old, {"format": _CAMPAIGN_FIELDS["format"]})
+        if problem is None and old["format"] == self.manifest["format"]:
+            problem = _field_problem(old, _CAMPAIGN_FIELDS) or _field_problem(
+                old["digests"], _DIGEST_FIELDS, "digests."
+            )
+        if problem:
+            raise CheckpointError(
+                f"{file}: {problem}: the file is damaged or was edited; delete "
+                f"{str(self.root)!r} to start over",
+                path=str(file),
+            )
         differ = self._differences(old)
         if differ:
             raise CheckpointError(
@@ -486,30 +554,31 @@ class _Checkpoint:
             _remove(tmp)
             raise self._fail(f"write {_CAMPAIGN_FILE}", e, file) from None
 
-    def _differences(self, old: Any) -> list[str]:
-        if not isinstance(old, dict) or old.get("format") != self.manifest["format"]:
-            fmt = old.get("format") if isinstance(old, dict) else old
+    def _differences(self, old: dict[str, Any]) -> list[str]:
+        """How ``old`` (a ``campaign.json`` whose fields :data:`_CAMPAIGN_FIELDS` checked,
+        when its format is this one) differs from this campaign."""
+        if old.get("format") != self.manifest["format"]:
+            fmt = old.get("format")
             if isinstance(fmt, str) and fmt.startswith("mace-campaign/"):
                 return [
-                    f"format {fmt!r}, now {self.manifest['format']!r}: its digests cannot be "
-                    "compared with this mace's"
+                    f"format {_saves.short(fmt)}, now {self.manifest['format']!r}: its digests "
+                    "cannot be compared with this mace's"
                 ]
-            return [f"format {fmt!r}"]
+            return [f"format {_saves.short(fmt)}"]
         new = self.manifest
         out = []
-        if old.get("tasks") != new["tasks"]:
-            out.append(f"{old.get('tasks')} tasks, now {new['tasks']}")
-        if old.get("seeds") != new["seeds"]:
+        if old["tasks"] != new["tasks"]:
+            out.append(f"{old['tasks']} tasks, now {new['tasks']}")
+        if old["seeds"] != new["seeds"]:
             out.append("the seeds differ")
-        if old.get("restarts") != new["restarts"]:
-            out.append(f"restarts {old.get('restarts')}, now {new['restarts']}")
-        od = old.get("digests") if isinstance(old.get("digests"), dict) else {}
-        nd = new["digests"]
+        if old["restarts"] != new["restarts"]:
+            out.append(f"restarts {old['restarts']}, now {new['restarts']}")
+        od, nd = old["digests"], new["digests"]
         for key in ("tune arguments", "prior"):
-            if od.get(key) != nd[key]:
+            if od[key] != nd[key]:
                 out.append(f"the {key} differ")
-        if old.get("tasks") == new["tasks"]:
-            old_tasks = od.get("tasks") if isinstance(od.get("tasks"), list) else []
+        if old["tasks"] == new["tasks"]:
+            old_tasks = od["tasks"]
             bad = [i for i, b in enumerate(nd["tasks"]) if i >= len(old_tasks) or old_tasks[i] != b]
             if bad:
                 out.append(f"tasks {bad[:8]} differ")
@@ -570,14 +639,18 @@ class _Checkpoint:
         if not isinstance(entry, dict):
             self._retune(i, f"its {_ENTRY_FILE} is not a JSON object")
             return None
+        problem = _field_problem(entry, _ENTRY_FIELDS)
+        if problem:
+            self._retune(i, f"its {_ENTRY_FILE} is damaged or was edited ({problem})")
+            return None
         differ = [k for k, x in expected.items() if entry.get(k) != x]
         if entry.get(_saves.META_FILE) != meta_sha:
             differ.append(f"{_saves.META_FILE} checksum")
         if differ:
-            other = entry.get("observation")
+            other = entry["observation"]
             whose = (
                 f"the save of observation {other}"
-                if isinstance(other, int) and other != i
+                if other != i
                 else "a save of another task, prior or arguments"
             )
             self._retune(i, f"{folder.name} holds {whose} ({', '.join(differ)} differ)")
