@@ -593,7 +593,8 @@ for folder, limit in zip(sys.argv[2::2], sys.argv[3::2]):
 
 def test_a_file_size_limit_is_a_clear_error(tmp_path: Path) -> None:
     """A real limit (RLIMIT_FSIZE, SIGXFSZ ignored): writes fail with EFBIG, as they fail
-    with ENOSPC on a full disk; torch.save's own failure (a RuntimeError) is named too."""
+    with ENOSPC on a full disk (torch.save writes through an open file, so it fails with the
+    errno too)."""
     tiny, small = tmp_path / "tiny", tmp_path / "small"
     proc = subprocess.run(
         [sys.executable, "-c", FSIZE_DRIVER, str(HERE), str(tiny), "200", str(small), "1800"],

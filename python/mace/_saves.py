@@ -390,7 +390,8 @@ def save_checked(path: Path, state: dict[str, Any]) -> None:
     payload = {**state, "checksum": content_digest(state)}
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        torch.save(payload, tmp)
+        with open(tmp, "wb") as f:  # a failed write is an OSError with its errno
+            torch.save(payload, f)
         tmp.replace(path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -784,7 +785,10 @@ def save_result(result: Any, path: str | os.PathLike[str], base: Any = None) -> 
         }
 
     def write(tmp: Path) -> None:
-        torch.save(state, tmp / STATE_FILE)
+        # through an open file: a failed write (a full disk) is an OSError with its errno,
+        # where torch.save given a name raises "RuntimeError: basic_ios::clear"
+        with open(tmp / STATE_FILE, "wb") as f:
+            torch.save(state, f)
         np.savez(tmp / HISTORY_FILE, **result.history.to_dict())
         meta = {
             "format_version": FORMAT_VERSION,

@@ -221,19 +221,6 @@ def _os_problem(e: OSError) -> str:
     return f"{text} ({name})" if name else text
 
 
-#: torch.save through a file name reports a failed write as a RuntimeError without errno.
-_TORCH_WRITE_FAILURES = (
-    "iostream error",
-    "file write failed",
-    "PytorchStreamWriter",
-    "unexpected pos",
-)
-
-
-def _is_write_failure(e: BaseException) -> bool:
-    return isinstance(e, RuntimeError) and any(s in str(e) for s in _TORCH_WRITE_FAILURES)
-
-
 def _is_ours(name: str) -> bool:
     """Names a checkpoint's own bookkeeping uses (the lock, files and folders being
     written): ignored by the "is this a campaign" check, cleaned when stale."""
@@ -397,8 +384,13 @@ class _Checkpoint:
 
     def _fail(self, what: str, e: OSError, path: Path | None = None) -> CheckpointError:
         where = path if path is not None else self.root
+        hint = ""
+        if e.errno in (errno.ENOSPC, errno.EFBIG, getattr(errno, "EDQUOT", errno.ENOSPC)):
+            with contextlib.suppress(OSError):
+                hint = f"; {shutil.disk_usage(self.root).free:,} bytes free"
+            hint += " (a full disk, a quota or a file size limit)"
         return CheckpointError(
-            f"checkpoint_dir: {str(self.root)!r}: cannot {what}: {_os_problem(e)}",
+            f"checkpoint_dir: {str(self.root)!r}: cannot {what}: {_os_problem(e)}{hint}",
             path=str(where),
         )
 
@@ -663,26 +655,6 @@ class _Checkpoint:
             self._retune(i, f"its checkpoint cannot be read ({_os_problem(e)})")
         return None
 
-    def _write_failure(self, i: int, dest: Path, e: RuntimeError) -> CheckpointError:
-        """torch.save reports a failed write without its errno: find it by writing a probe
-        of 1 MiB in the folder (removed at once)."""
-        probe = self.root / f".staging-obs-probe-{uuid.uuid4().hex[:12]}"
-        cause = f"torch.save could not write ({e})"
-        try:
-            _write_new(probe, bytes(1 << 20))
-        except OSError as p:
-            cause = _os_problem(p)
-        finally:
-            _remove(probe)
-        free = ""
-        with contextlib.suppress(OSError):
-            free = f"; {shutil.disk_usage(self.root).free:,} bytes free"
-        return CheckpointError(
-            f"checkpoint_dir: {str(self.root)!r}: cannot save observation {i}: {cause}"
-            f"{free} (a full disk, or a file size limit)",
-            path=str(dest),
-        )
-
     def save(self, i: int, result: Any, prior: Any) -> None:
         """Save task ``i``'s result; a ``state_dict`` model as its difference from the prior
         (whose digest ``campaign.json`` and the save's ``checkpoint.json`` hold).
@@ -715,11 +687,6 @@ class _Checkpoint:
         except OSError as e:
             _remove(staging)
             raise self._fail(f"save observation {i}", e, dest) from e
-        except RuntimeError as e:
-            _remove(staging)
-            if not _is_write_failure(e):
-                raise
-            raise self._write_failure(i, dest, e) from e
         except BaseException:
             _remove(staging)
             raise
