@@ -16,11 +16,13 @@ pub mod hull;
 pub mod kinematics;
 pub mod knn;
 pub mod layout;
+pub mod lzf;
 pub mod mixture;
 pub mod real;
 pub mod simd;
 #[doc(hidden)]
 pub mod testing;
+pub mod text;
 pub mod threads;
 
 // Property tests of the whole core (proptest): against brute force and float64 references,

@@ -23,7 +23,9 @@ __all__ = [
     "fit_capsules",
     "hull_vertices",
     "knn",
+    "lzf_decompress",
     "num_threads",
+    "parse_number_lines",
     "set_num_threads",
     "simd_level",
 ]
@@ -45,6 +47,15 @@ def knn(
     reference: npt.NDArray[np.floating],
     k: int,
 ) -> npt.NDArray[np.int64]: ...
+def lzf_decompress(data: bytes, size: int) -> npt.NDArray[np.uint8]:
+    """Decode an LZF stream into at most ``size`` bytes; ValueError on a corrupt stream."""
+
+def parse_number_lines(
+    data: bytes, comments: bool, commas: bool
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64], int]:
+    """Every number of ``data``, the count on each non-blank line and its index; the last
+    item is -1, or the index of the first line with a word that is not a number."""
+
 def simd_level() -> str: ...
 def num_threads() -> int: ...
 def set_num_threads(n: int) -> None: ...

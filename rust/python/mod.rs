@@ -16,6 +16,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 mod arm;
 mod contacts;
 mod mixture;
+mod readers;
 mod scoring;
 
 create_exception!(
@@ -95,5 +96,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     contacts::register(m)?;
     arm::register(m)?;
     mixture::register(m)?;
+    readers::register(m)?;
     Ok(())
 }
