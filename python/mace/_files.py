@@ -6,7 +6,8 @@ unpickles anything named by a file; every size is bounded before it is allocated
 
 - :func:`read_regular` reads a *regular* file with a size bound: a FIFO, a device
   (``/dev/zero``), a socket or a directory is refused before it is opened, so nothing
-  blocks or reads without end.
+  blocks or reads without end; :func:`read_chunks` reads one block by block, for parsers
+  that need not hold the whole file.
 - :func:`parse_json` / :func:`parse_yaml` parse a document with bounded nesting, bounded
   integer literals, no duplicate keys and (YAML) no aliases, so a "billion laughs" document
   cannot expand.
@@ -20,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import stat
+from collections.abc import Generator
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +33,9 @@ __all__ = [
     "check_regular",
     "parse_json",
     "parse_yaml",
+    "read_chunks",
     "read_regular",
+    "read_text",
 ]
 
 #: The deepest nesting of lists / mappings a document may have.
@@ -118,6 +122,44 @@ def read_regular(path: str | os.PathLike[str], limit: int) -> bytes:
     if len(data) > limit:
         raise FileProblem(f"a file of at most {limit:,} bytes", "a larger file")
     return data
+
+
+def read_chunks(
+    path: str | os.PathLike[str], limit: int, size: int = 1 << 22
+) -> Generator[bytes, None, None]:
+    """The bytes of a regular file of at most ``limit`` bytes, in blocks of at most ``size``
+    bytes, for readers that parse as they read (memory bounded by a block, not the file).
+
+    Checked as :func:`read_regular` checks, before the first block is yielded; a file that
+    grows past ``limit`` while it is read raises :class:`FileProblem` at that block. Use it
+    in a ``with contextlib.closing(...)`` (or exhaust it) so the file is closed promptly.
+    """
+    check_regular(path, limit)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as e:
+        raise FileProblem("a readable file", f"{type(e).__name__}: {e.strerror or e}") from e
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise FileProblem("a regular file", _kind(st.st_mode))
+        total = 0
+        while True:
+            try:
+                chunk = os.read(fd, size)
+            except OSError as e:
+                raise FileProblem(
+                    "a readable file", f"{type(e).__name__}: {e.strerror or e}"
+                ) from e
+            if not chunk:
+                return
+            total += len(chunk)
+            if total > limit:
+                raise FileProblem(f"a file of at most {limit:,} bytes", "a larger file")
+            yield chunk
+    finally:
+        os.close(fd)
 
 
 def read_text(path: str | os.PathLike[str], limit: int = MAX_DOCUMENT_BYTES) -> str:
@@ -250,20 +292,27 @@ def parse_yaml(text: str) -> Any:
         raise FileProblem(f"a document of at most {MAX_DOCUMENT_BYTES:,} characters", "more")
     if _LOADER is None:
         _LOADER = _safe_loader()
-    loader = _LOADER(text)
+    loader = None
     try:
+        loader = _LOADER(text)  # the reader refuses control characters here already
         return loader.get_single_data()
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1} column {mark.column + 1}" if mark else ""
         problem = getattr(e, "problem", None) or type(e).__name__
+        if isinstance(e, yaml.reader.ReaderError):  # a control character, bad encoding
+            where = f" at character {e.position + 1}"
+            problem = (
+                f"{e.reason} (#x{e.character:04x})" if isinstance(e.character, int) else e.reason
+            )
         raise FileProblem("a YAML document", f"invalid YAML{where}: {problem}") from None
     except RecursionError:
         raise FileProblem(f"at most {MAX_DEPTH} levels of nesting", "deeper nesting") from None
     except (ValueError, OverflowError) as e:
         raise FileProblem("a YAML document", f"an unreadable value ({e})") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def is_plain_name(name: Any) -> bool:

@@ -68,13 +68,21 @@ def finger_layout(fingers: str | Any) -> np.ndarray:
     d, _ = float_array(fingers, "fingers", dtype=np.dtype(np.float64))
     if d.ndim != 2 or d.shape[1] != 3 or d.shape[0] == 0:
         raise _validate.fail("fingers", "shape (F, 3) with F ≥ 1", tuple(d.shape))
-    norm = np.linalg.norm(d, axis=1)
-    if not np.all(np.isfinite(d)) or np.any(norm == 0):
+    finite = np.isfinite(d).all(axis=1)
+    top = np.abs(np.where(finite[:, None], d, 0.0)).max(axis=1)
+    if not finite.all() or np.any(top == 0):
         raise _validate.fail(
-            "fingers",
-            "finite directions of nonzero length",
-            d[~np.isfinite(norm) | (norm == 0)].tolist(),
+            "fingers", "finite directions of nonzero length", d[~finite | (top == 0)].tolist()
         )
+    with np.errstate(over="ignore", under="ignore"):
+        norm = np.linalg.norm(d, axis=1)
+    # a direction whose squares overflow (1e308) or underflow (1e-200) is scaled to unit
+    # max-norm first; every other one is divided by its norm as it always was (bit for bit)
+    odd = ~np.isfinite(norm) | (norm < 1e-150)
+    if odd.any():
+        d = d.copy()
+        d[odd] /= top[odd, None]
+        norm[odd] = np.linalg.norm(d[odd], axis=1)
     return d / norm[:, None]
 
 
