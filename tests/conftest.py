@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -31,6 +32,19 @@ def pytest_ignore_collect(collection_path: Path) -> bool | None:
     if os.environ.get("MACE_RAY_NETNS") != "1" and collection_path.is_relative_to(RAY_TESTS):
         return True
     return None
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _ctrl_c_as_in_a_terminal() -> Iterator[None]:
+    """A shell that starts pytest in the background (``cmd &``) hands it SIGINT ignored, and
+    Python then installs no KeyboardInterrupt handler. The Ctrl-C tests test what a user at a
+    terminal gets, so the default handler is put back for the run."""
+    before = signal.getsignal(signal.SIGINT)
+    if before == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    if before == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -29,6 +29,7 @@ import torch
 
 from mace import _validate as v
 from mace import metrics, report
+from mace._machine import machine_line
 from mace.errors import InputError
 from mace.models.vae import LatentSamples
 from mace.schedule import Schedule
@@ -699,6 +700,7 @@ class Domain:
         if tuned:
             timing = report.tuning_timing(tuned[0].result, time.perf_counter() - t0)
             print("\n" + report.format_timing(f"{self.label(tuned[0].method)} time", timing))
+            print(f"machine: {machine_line()}")
         files = self.figures(o, runs, folder)
         print("figures: " + ", ".join(files), flush=True)
         return {
