@@ -92,7 +92,8 @@ fn fast_prefix(w: &[u8], mut i: usize) -> Option<(f64, usize)> {
     Some((if neg { -v } else { v }, i))
 }
 
-/// A whole word as a number (the fast path, else `str::parse`).
+/// A whole word as a number (the fast path, else `str::parse`): the tests' reference.
+#[cfg(test)]
 #[inline]
 fn number(word: &[u8]) -> Option<f64> {
     match fast_prefix(word, 0) {
