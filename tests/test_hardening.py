@@ -387,3 +387,11 @@ def test_numpy_scalars_are_numbers() -> None:
     reach = tasks.ReachTask(target=np.array([0.4, 0.0, 0.4], np.float32), margin=np.float32(0.01))
     assert reach.checker.margin == pytest.approx(0.01)
     assert tasks.CompletionTask(cloud[:100], tau=np.float64(0.1)).tau == pytest.approx(0.1)
+
+
+def test_a_box_quaternion_whose_squares_overflow_is_normalised_not_zeroed() -> None:
+    big = mace.scoring.Box((0, 0, 0), (1, 1, 1), (1e308, 1e308, 1e308, 1e308))
+    assert big.quat_xyzw == (0.5, 0.5, 0.5, 0.5)
+    plain = mace.scoring.Box((0, 0, 0), (1, 1, 1), (0.0, 0.0, 0.3, 1.0))
+    n = (0.3**2 + 1.0) ** 0.5
+    assert plain.quat_xyzw == (0.0, 0.0, 0.3 / n, 1.0 / n)

@@ -80,6 +80,10 @@ class Box:
             raise _validate.fail("size", "3 edge lengths > 0", s)
         q = _vector(quat_xyzw, 4, "quat_xyzw")
         norm = math.sqrt(sum(v * v for v in q))
+        if math.isinf(norm):  # the squares overflow: scale first (others stay bit-identical)
+            big = max(abs(v) for v in q)
+            q = tuple(v / big for v in q)
+            norm = math.sqrt(sum(v * v for v in q))
         if norm < 1e-12:
             raise _validate.fail("quat_xyzw", "a non-zero quaternion", q)
         object.__setattr__(self, "center", c)

@@ -6,7 +6,10 @@ from __future__ import annotations
 from mace.data.airplanes import airplane_meshes, airplanes, random_z_rotation
 from mace.data.boxes import BoxParams, Plane, box_surface, boxes, random_cut
 from mace.data.io import (
+    LARGE_CLOUD,
+    MAX_POINTS,
     Contacts,
+    LargeCloudWarning,
     read_cloud,
     read_contacts,
     read_scene,
@@ -22,8 +25,11 @@ HELDOUT_SEED = 2_000_000
 
 __all__ = [
     "HELDOUT_SEED",
+    "LARGE_CLOUD",
+    "MAX_POINTS",
     "BoxParams",
     "Contacts",
+    "LargeCloudWarning",
     "Plane",
     "ShapeNetClouds",
     "airplane_meshes",
