@@ -245,5 +245,5 @@ def test_shapenet_clouds_errors(release, tmp_path_factory):
     bad = tmp_path_factory.mktemp("bad")
     (bad / "02691156").mkdir()
     (bad / "02691156" / "x.ply").write_bytes(b"not a ply")
-    with pytest.raises(mace.InputError, match="^path: .*not a PLY"):
+    with pytest.raises(mace.ObservationError, match=r"x\.ply: expected a PLY file"):
         ShapeNetClouds(bad)[0]

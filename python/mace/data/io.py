@@ -1086,6 +1086,22 @@ def _read_ply(path: Path, data: bytes, count: int, seed: int) -> np.ndarray:
     return _sample_mesh(path, xyz, _fan(polygons), count, seed)
 
 
+def read_ply_vertices(path: str | Path) -> np.ndarray:
+    """The ``(N, 3)`` float32 ``x, y, z`` of a PLY file's ``vertex`` element (faces are
+    checked, not sampled), read as :func:`read_cloud` reads a PLY: a regular file of at most
+    :data:`MAX_CLOUD_BYTES`, every count bounded by the file's size."""
+    path = Path(path)
+    data = _read_file(path, MAX_CLOUD_BYTES)
+    fmt, elements, body = _ply_header(path, data)
+    vertex, face = _ply_plan(path, elements)
+    if fmt == "ascii":
+        xyz, _ = _ply_ascii(path, data, body, elements, vertex, face)
+    else:
+        order = "<" if "little" in fmt else ">"
+        xyz, _ = _ply_binary(path, data, body, order, elements, vertex, face)
+    return np.ascontiguousarray(xyz, dtype=np.float32)
+
+
 def _ply_ascii(
     path: Path,
     data: bytes,

@@ -14,7 +14,6 @@ farthest point is at distance 1.
 
 from __future__ import annotations
 
-import io
 import re
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mace import _validate
+from mace.data.io import read_ply_vertices
 from mace.errors import InputError
 
 __all__ = ["SYNSETS", "ShapeNetClouds", "read_ply_points"]
@@ -43,98 +43,16 @@ SYNSETS: dict[str, str] = {
     "watercraft": "04530566",
 }
 
-_PLY_TYPES = {
-    "char": "i1",
-    "int8": "i1",
-    "uchar": "u1",
-    "uint8": "u1",
-    "short": "i2",
-    "int16": "i2",
-    "ushort": "u2",
-    "uint16": "u2",
-    "int": "i4",
-    "int32": "i4",
-    "uint": "u4",
-    "uint32": "u4",
-    "float": "f4",
-    "float32": "f4",
-    "double": "f8",
-    "float64": "f8",
-}
-
 
 def read_ply_points(path: str | Path) -> np.ndarray:
     """The ``(N, 3)`` float32 ``x, y, z`` of the ``vertex`` element of a PLY file.
 
     Supports ``ascii``, ``binary_little_endian`` and ``binary_big_endian``, any scalar
-    property types, other vertex properties (skipped) and elements after ``vertex`` (ignored).
-    Elements before ``vertex`` must not have list properties in binary files.
+    property types, other vertex properties (skipped) and other elements (checked). The
+    hardened reader of :mod:`mace.data.io` (:func:`~mace.data.io.read_ply_vertices`): a bad
+    file is an :class:`~mace.errors.ObservationError` naming it.
     """
-    path = Path(path)
-    data = path.read_bytes()
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise InputError(f"path: {path} is not a PLY file (no 'ply' magic / end_header)")
-    nl = data.find(b"\n", end)
-    body = data[nl + 1 :] if nl >= 0 else b""
-    header = data[:end].decode("ascii", errors="replace").splitlines()
-    fmt = None
-    elements: list[tuple[str, int, list[tuple[str, str]]]] = []
-    for line in header:
-        words = line.split()
-        if not words:
-            continue
-        if words[0] == "format":
-            fmt = words[1]
-        elif words[0] == "element":
-            elements.append((words[1], int(words[2]), []))
-        elif words[0] == "property" and elements:
-            if words[1] == "list":
-                elements[-1][2].append((words[-1], "list"))
-            else:
-                if words[1] not in _PLY_TYPES:
-                    raise InputError(f"path: {path}: unknown PLY property type {words[1]!r}")
-                elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
-    names = [e[0] for e in elements]
-    if "vertex" not in names:
-        raise InputError(f"path: {path}: PLY file has no vertex element")
-    vi = names.index("vertex")
-    _, count, props = elements[vi]
-    pnames = [p[0] for p in props]
-    if not {"x", "y", "z"} <= set(pnames):
-        raise InputError(f"path: {path}: vertex element lacks x, y, z (has {pnames})")
-    if any(t == "list" for _, t in props):
-        raise InputError(f"path: {path}: list properties in the vertex element are unsupported")
-    if fmt == "ascii":
-        skip = sum(e[1] for e in elements[:vi])
-        cols = [pnames.index(a) for a in "xyz"]
-        try:
-            table = np.loadtxt(
-                io.StringIO(body.decode("ascii", errors="replace")),
-                skiprows=skip,
-                max_rows=count,
-                usecols=cols,
-                ndmin=2,
-                dtype=np.float64,
-            )
-        except ValueError as e:
-            raise InputError(f"path: {path}: bad ASCII vertex data: {e}") from e
-        if table.shape[0] < count:
-            raise InputError(f"path: {path}: expected {count} vertices, found {table.shape[0]}")
-        return np.ascontiguousarray(table, dtype=np.float32)
-    if fmt not in ("binary_little_endian", "binary_big_endian"):
-        raise InputError(f"path: {path}: unsupported PLY format {fmt!r}")
-    order = "<" if fmt == "binary_little_endian" else ">"
-    offset = 0
-    for _, n, ps in elements[:vi]:
-        if any(t == "list" for _, t in ps):
-            raise InputError(f"path: {path}: list properties before the vertex element")
-        offset += n * sum(np.dtype(t).itemsize for _, t in ps)
-    dtype = np.dtype([(name, order + t) for name, t in props])
-    if len(body) < offset + count * dtype.itemsize:
-        raise InputError(f"path: {path}: truncated PLY file ({count} vertices declared)")
-    table = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
-    return np.stack([table[a].astype(np.float32) for a in "xyz"], axis=1)
+    return read_ply_vertices(path)
 
 
 def _synset(name: str) -> str:
