@@ -18,6 +18,7 @@ into its own error class (``ObservationError``, ``FormatError``) naming the file
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import stat
@@ -93,35 +94,8 @@ def read_regular(path: str | os.PathLike[str], limit: int) -> bytes:
     non-blocking, checked again on its descriptor (it may have been swapped in between) and
     read up to ``limit + 1`` bytes, so a file that grows while it is read is refused too.
     """
-    check_regular(path, limit)
-    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
-    try:
-        fd = os.open(path, flags)
-    except OSError as e:
-        raise FileProblem("a readable file", f"{type(e).__name__}: {e.strerror or e}") from e
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise FileProblem("a regular file", _kind(st.st_mode))
-        chunks: list[bytes] = []
-        left = limit + 1
-        while left > 0:
-            try:
-                chunk = os.read(fd, min(left, 1 << 24))
-            except OSError as e:
-                raise FileProblem(
-                    "a readable file", f"{type(e).__name__}: {e.strerror or e}"
-                ) from e
-            if not chunk:
-                break
-            chunks.append(chunk)
-            left -= len(chunk)
-    finally:
-        os.close(fd)
-    data = b"".join(chunks)
-    if len(data) > limit:
-        raise FileProblem(f"a file of at most {limit:,} bytes", "a larger file")
-    return data
+    with contextlib.closing(read_chunks(path, limit, 1 << 24)) as chunks:
+        return b"".join(chunks)
 
 
 def read_chunks(
