@@ -794,3 +794,40 @@ def test_hostile_training_checkpoints(tmp_path: Path) -> None:
     refused(lambda: _run(tmp_path / "fifo.pt").resume(["lr"], {}, print), "fifo.pt", "FIFO")
     assert not marker.exists()
     assert _weights.BUILD_SLACK > 0
+
+
+_SAVER = """
+import sys, torch, mace
+from mace.models import Gaussian
+
+class Near:
+    def score(self, x):
+        return torch.exp(-((x - 1.0) ** 2).sum(1))
+
+r = mace.tune(Gaussian(2), Near(), steps=2, samples=8, resample_every=1, quantile=0.5,
+              lr=1e-2, seed=int(sys.argv[2]), progress=False)
+for _ in range(int(sys.argv[3])):
+    r.save(sys.argv[1])
+print("saved")
+"""
+
+
+def test_processes_saving_one_path_at_once_never_fail_and_leave_one_save(tmp_path: Path) -> None:
+    import subprocess
+
+    target = tmp_path / "run"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _SAVER, str(target), str(seed), "60"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for seed in (0, 1)
+    ]
+    outs = [p.communicate(timeout=240)[0] for p in procs]
+    for p, out in zip(procs, outs, strict=True):
+        assert p.returncode == 0 and "saved" in out, out[-2000:]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["run"]  # no .tmp-/.old- leftovers
+    loaded = mace.TuneResult.load(target, mace.models.Gaussian(2))
+    assert len(loaded.history) == 2

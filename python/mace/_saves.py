@@ -28,6 +28,7 @@ loading process registered in code with :func:`register_sample_type`. Every prob
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import io
@@ -39,7 +40,7 @@ import stat
 import tempfile
 import uuid
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -73,30 +74,61 @@ MAX_ARCHIVE_ENTRIES = 1_000_000
 # --------------------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def _folder_lock(folder: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on ``folder`` itself (no lock file is left behind) for the
+    moment of a swap; a no-op where ``fcntl`` or directory locks are not available."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:
+            pass  # a file system without flock: the swap still happens, unserialised
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
 def write_dir(root: Path, marker: str, write: Callable[[Path], None]) -> Path:
     """Write a directory with ``write(tmp)`` into a temporary sibling, then rename it to
     ``root``. An existing ``root`` is replaced only when it is empty or holds ``marker``
     (a previous save): never a folder of the user's other files."""
-    if root.exists():
-        if not root.is_dir():
-            raise InputError(f"path: {str(root)!r} exists and is not a directory")
-        if any(root.iterdir()) and not (root / marker).is_file():
-            raise InputError(
-                f"path: {str(root)!r} is a non-empty directory that holds no save "
-                f"({marker}); give a new or empty directory"
-            )
+
+    def check() -> None:
+        if root.exists():
+            if not root.is_dir():
+                raise InputError(f"path: {str(root)!r} exists and is not a directory")
+            if any(root.iterdir()) and not (root / marker).is_file():
+                raise InputError(
+                    f"path: {str(root)!r} is a non-empty directory that holds no save "
+                    f"({marker}); give a new or empty directory"
+                )
+
     root.parent.mkdir(parents=True, exist_ok=True)
+    with _folder_lock(root.parent):  # another saver of this path may be mid-swap
+        check()
     tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
     try:
         os.chmod(tmp, 0o755)
         write(tmp)
-        if root.exists():
-            old = root.with_name(f".{root.name}.old-{uuid.uuid4().hex[:8]}")
-            root.rename(old)
-            tmp.rename(root)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(root)
+        with _folder_lock(root.parent):  # two savers of one path swap one after the other
+            check()
+            if root.exists():
+                old = root.with_name(f".{root.name}.old-{uuid.uuid4().hex[:8]}")
+                root.rename(old)
+                tmp.rename(root)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                tmp.rename(root)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
