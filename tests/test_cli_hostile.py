@@ -404,3 +404,11 @@ def test_a_large_grasp_seed_builds_only_its_airplane() -> None:
     np.testing.assert_array_equal(
         d.observations(1, seed=2)[0].truth, mace.data.airplanes(3, seed=mace.data.HELDOUT_SEED)[2]
     )
+
+
+def test_train_refuses_a_folder_of_the_users_own_files(tmp_path, capsys) -> None:
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    refused(["train", "boxes", "--out", str(out), "--iterations", "1"], "--out:", capsys)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]

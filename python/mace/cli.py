@@ -9,6 +9,7 @@ and ``mace train boxes`` runs the completion domain's trainer with the shipped s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib
 import shutil
@@ -128,8 +129,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     config = dataclasses.replace(t.config, **changes)
     _check_train(config)
     print(f"mace train {args.prior}: {config}", flush=True)
+    # a fresh training writes only into a new or empty folder, or one mace wrote; --resume
+    # continues in the folder of an earlier run (the trainer checks its checkpoint)
+    claim = contextlib.nullcontext() if args.resume else claimed_output(args.out, "--out")
     try:
-        result = t.train(config, args.out, resume=args.resume, progress=not args.no_progress)
+        with claim:
+            result = t.train(config, args.out, resume=args.resume, progress=not args.no_progress)
     except KeyboardInterrupt:
         print(f"stopped; continue with: mace train {args.prior} --out {args.out} --resume")
         return 130
