@@ -184,6 +184,20 @@ def _common(p: argparse.ArgumentParser, steps_help: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _methods_option(p: argparse.ArgumentParser, d: Any, all_means: str) -> None:
+    """``--methods M[,M...]`` of domain ``d`` (commas or spaces; ``all``: ``all_means``)."""
+    p.add_argument(
+        "--methods",
+        type=_methods_arg(d),
+        nargs="+",
+        action=_Extend,
+        default=None,
+        metavar="M[,M...]",
+        help=f"methods, separated by commas or spaces, of {', '.join(d.all_methods())}; all: "
+        f"{all_means}",
+    )
+
+
 def _methods_arg(d: Any) -> Any:
     """The argparse ``type`` of ``--methods``: comma-separated method names or ``all``."""
     names = (*d.all_methods(), "all")
@@ -246,16 +260,7 @@ def _add_domain_commands(
     )
     _common(p, steps)
     p.add_argument("--out", default=f"mace-demo/{name}", help=out_help)
-    p.add_argument(
-        "--methods",
-        type=_methods_arg(d),
-        nargs="+",
-        action=_Extend,
-        default=None,
-        metavar="M[,M...]",
-        help=f"methods, separated by commas or spaces, of {', '.join(d.all_methods())}; all: "
-        f"{','.join(d.methods)} (default: {','.join(d.demo_methods)})",
-    )
+    _methods_option(p, d, f"{','.join(d.methods)} (default: {','.join(d.demo_methods)})")
     d.add_arguments(p, "demo")
     p.set_defaults(func=_cmd_demo, domain=name)
 
@@ -282,16 +287,7 @@ def _add_domain_commands(
         default=None,
         help=f"seeds per observation (default {d.eval_seeds}, at most {MAX_SEEDS})",
     )
-    p.add_argument(
-        "--methods",
-        type=_methods_arg(d),
-        nargs="+",
-        action=_Extend,
-        default=None,
-        metavar="M[,M...]",
-        help=f"methods, separated by commas or spaces, of {', '.join(d.all_methods())}; all: "
-        f"the default, {','.join(d.methods)}",
-    )
+    _methods_option(p, d, f"the default, {','.join(d.methods)}")
     p.add_argument(
         "--json",
         default=None,

@@ -257,8 +257,7 @@ def read_cloud(
     out = _finish_cloud(path, xyz, bool(drop_nonfinite))
     m = out.shape[0]
     if max_points is not None and m > max_points:
-        keep = np.random.default_rng(seed).choice(m, size=max_points, replace=False)
-        out = np.ascontiguousarray(out[np.sort(keep)])
+        out = subsample(out, max_points, seed)
     elif m > LARGE_CLOUD:
         warnings.warn(
             f"{path}: {m:,} points; scoring against a cloud this big is slow "
@@ -267,6 +266,13 @@ def read_cloud(
             stacklevel=2,
         )
     return out
+
+
+def subsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+    """A seeded random ``n`` of the rows of ``points`` (without repeats, in their order):
+    the subset ``read_cloud(..., max_points=n, seed=seed)`` keeps."""
+    keep = np.random.default_rng(seed).choice(len(points), size=n, replace=False)
+    return np.ascontiguousarray(points[np.sort(keep)])
 
 
 def _finish_cloud(path: Path, xyz: np.ndarray, drop_nonfinite: bool) -> np.ndarray:

@@ -13,7 +13,6 @@ best; diversity (mean pairwise Chamfer) of the first 16.
 
 from __future__ import annotations
 
-import importlib
 import sys
 import warnings
 from collections.abc import Mapping
@@ -25,6 +24,7 @@ import numpy as np
 
 from mace import _validate as v
 from mace import data, plots, priors, tasks
+from mace.data.io import LargeCloudWarning, subsample
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import (
     CloudDomainMixin,
@@ -217,20 +217,16 @@ class CompletionDomain(CloudDomainMixin, Domain):
         if size > 16 * 2**20:
             print(f"reading {path} ({size / 2**20:.0f} MB) ...", file=sys.stderr, flush=True)
         with warnings.catch_warnings():  # a big cloud is cut below, saying so
-            big = getattr(importlib.import_module("mace.data.io"), "LargeCloudWarning", None)
-            if big is not None:
-                warnings.simplefilter("ignore", big)
+            warnings.simplefilter("ignore", LargeCloudWarning)
             partial = data.read_cloud(path, **options)
-        if len(partial) > max_points:  # as read_cloud(max_points=...): seeded, in file order
-            rng = np.random.default_rng(options.get("seed", 0))
-            keep = rng.choice(len(partial), max_points, replace=False)
+        if len(partial) > max_points:  # the subset read_cloud(max_points=...) keeps
             print(
                 f"warning: {path.name}: {len(partial)} points, more than the {max_points} "
                 f"mace tunes to: using a random {max_points} of them",
                 file=sys.stderr,
                 flush=True,
             )
-            partial = np.ascontiguousarray(partial[np.sort(keep)])
+            partial = subsample(partial, max_points, options.get("seed", 0))
         return CutBox(name=path.name, group="observed", partial=partial, plane=plane)
 
     def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
