@@ -13,9 +13,15 @@ import torch
 from mace import _validate as v
 from mace._arrays import float_array
 from mace.errors import InputError
-from mace.scoring import chamfer_k
+from mace.scoring import chamfer_k, knn
 
-__all__ = ["chamfer_to_truth", "diversity", "energy_distance", "pairwise_chamfer"]
+__all__ = [
+    "chamfer_to_truth",
+    "completion_metrics",
+    "diversity",
+    "energy_distance",
+    "pairwise_chamfer",
+]
 
 #: At most this many bytes of gathered cloud pairs go into one batched Chamfer call (and of
 #: distance rows into one Euclidean block), so that memory stays well under 200 MB.
@@ -45,6 +51,61 @@ def chamfer_to_truth(clouds: Any, truth: Any) -> torch.Tensor:
     """Symmetric Chamfer distance (k = 1, squared distances summed over the points) of each
     cloud ``(n, N, 3)`` to the ground-truth cloud ``(M, 3)``: ``(n,)``."""
     return torch.as_tensor(chamfer_k(_points(clouds), _points(truth), k=1))
+
+
+def completion_metrics(
+    clouds: Any, truth: Any, thresholds: tuple[float, ...] = (0.01,)
+) -> dict[str, torch.Tensor]:
+    """The completion benchmarks' figures of each cloud ``(n, N, 3)`` against the truth
+    ``(M, 3)``, in the PoinTr / ShapeNet-55 conventions, both clouds first scaled so that the
+    truth fits the unit sphere about its centroid (divided by its radius, the farthest truth
+    point from its mean):
+
+    - ``"CD-L1"``: ½ (mean over the cloud's points of the distance to the nearest truth point
+      + the same from the truth to the cloud) — Euclidean distances;
+    - ``"CD-L2"``: the sum of the two means of *squared* distances;
+    - ``"F@t"`` for each threshold t (``"F@1%"`` for 0.01): the F-score 2PR / (P + R) at
+      distance t (Tatarchenko et al., CVPR 2019), P the fraction of the cloud's points
+      within t of the truth, R the fraction of truth points within t of the cloud (0 when
+      both are 0).
+
+    Both are reported ×1000 in the literature (PCN's CD-L1, ShapeNet-55's CD-L2); these are
+    the raw values. The nearest neighbours come from the Rust kernel in one batched call each
+    way (:func:`mace.scoring.knn`). Returns float64 ``(n,)`` tensors."""
+    x = _points(clouds)
+    if x.ndim == 2:
+        x = x[None]
+    t = _points(truth)
+    if x.ndim != 3 or x.shape[-1] != 3 or x.shape[1] == 0:
+        raise v.fail("clouds", "(n, N, 3) with N ≥ 1", tuple(x.shape))
+    if t.ndim != 2 or t.shape[-1] != 3 or t.shape[0] == 0:
+        raise v.fail("truth", "(M, 3) with M ≥ 1", tuple(t.shape))
+    for name, a in (("clouds", x), ("truth", t)):
+        if not torch.isfinite(a).all():
+            raise v.fail(name, "finite coordinates", "NaN or inf")
+    for th in thresholds:
+        v.positive_real("thresholds", th)
+    centre = t.double().mean(dim=0)
+    radius = float((t.double() - centre).norm(dim=1).max())
+    if not radius > 0:
+        raise v.fail("truth", "points spread in space", "all at one place")
+    xs = ((x.double() - centre) / radius).float().contiguous()
+    ts = ((t.double() - centre) / radius).float().contiguous()
+    n = len(xs)
+    to_truth = knn(xs, ts, 1)[..., 0]  # (n, N) indices into the truth
+    back = knn(ts.expand(n, -1, -1).contiguous(), xs, 1)[..., 0]  # (n, M) into each cloud
+    d1 = (xs.double() - ts.double()[to_truth]).norm(dim=-1)  # (n, N)
+    d2 = ts.double()[None] - torch.gather(xs.double(), 1, back[..., None].expand(-1, -1, 3))
+    d2 = d2.norm(dim=-1)  # (n, M)
+    out = {
+        "CD-L1": 0.5 * (d1.mean(dim=1) + d2.mean(dim=1)),
+        "CD-L2": (d1**2).mean(dim=1) + (d2**2).mean(dim=1),
+    }
+    for th in thresholds:
+        p, r = (d1 < th).double().mean(dim=1), (d2 < th).double().mean(dim=1)
+        f = torch.where(p + r > 0, 2 * p * r / (p + r).clamp_min(1e-300), torch.zeros_like(p))
+        out[f"F@{th * 100:g}%"] = f
+    return out
 
 
 # ---------------------------------------------------------------------- pairwise, energy

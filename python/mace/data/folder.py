@@ -76,6 +76,7 @@ __all__ = [
     "from_prior_units",
     "list_shape_files",
     "prepare_shapes",
+    "read_mesh",
     "read_shape",
     "to_prior_units",
 ]
@@ -275,6 +276,32 @@ def read_shape(
     if spread[1] <= 1e-6 * spread[0]:
         raise _io._bad(path, "points", "points spread in space", "all on one line")
     return cloud, digest
+
+
+def read_mesh(
+    path: str | os.PathLike[str], *, max_file_bytes: int = MAX_FILE_BYTES
+) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh file (``.obj .stl .glb .off .ply``, parsed by trimesh from the bytes read, so
+    it opens no file the mesh names) as ``(V, 3)`` float64 vertices (file units and axes) and
+    ``(F, 3)`` int64 triangles: the surface that :func:`read_shape` samples.
+
+    Raises:
+        ObservationError: the file is missing, unreadable, not a mesh (no faces), or has a
+            NaN / inf vertex (naming the file and the field).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (*_MESHES, ".off", ".ply"):
+        raise _io._bad(path, None, "a mesh file (.obj .stl .glb .off .ply)", repr(path.suffix))
+    data = _io._read_file(path, v.positive_int("max_file_bytes", max_file_bytes))
+    vertices, faces = _io.trimesh_arrays(path, suffix, data)
+    if faces.size == 0:
+        raise _io._bad(path, "faces", "a mesh with triangles", "no faces")
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise _io._bad(path, f"vertices[{i}]", "finite x y z", str(vertices[i].tolist()))
+    return vertices, faces
 
 
 def _turn(cloud: np.ndarray, axes: str) -> np.ndarray:

@@ -915,6 +915,15 @@ def _fan(polygons: list[np.ndarray]) -> np.ndarray:
 def _read_trimesh(path: Path, suffix: str, data: bytes, count: int, seed: int) -> np.ndarray:
     """An .obj / .stl mesh, parsed by trimesh from the bytes already read (so trimesh opens
     no file, not even one the mesh names, such as a material library)."""
+    vertices, faces = trimesh_arrays(path, suffix, data)
+    if faces.size == 0:
+        return vertices
+    return _sample_mesh(path, vertices, faces, count, seed)
+
+
+def trimesh_arrays(path: Path, suffix: str, data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh file's bytes parsed by trimesh: ``(V, 3)`` float64 vertices and ``(F, 3)``
+    int64 faces (none for a file without faces), sizes bounded and indices checked."""
     import trimesh
 
     kind = suffix[1:].upper()
@@ -941,13 +950,13 @@ def _read_trimesh(path: Path, suffix: str, data: bytes, count: int, seed: int) -
     if vertices.shape[0] > MAX_POINTS:
         raise _too_many(path, "vertices", "vertices (MAX_POINTS)", MAX_POINTS, vertices.shape[0])
     if faces.size == 0:
-        return vertices
+        return vertices, np.zeros((0, 3), dtype=np.int64)
     if faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu":
         raise _bad(path, "faces", "(F, 3) vertex indices", f"{faces.shape} {faces.dtype}")
     if faces.shape[0] > MAX_FACES:
         raise _too_many(path, "faces", "faces (MAX_FACES)", MAX_FACES, faces.shape[0])
     _check_faces(path, "faces", faces, vertices.shape[0])
-    return _sample_mesh(path, vertices, faces.astype(np.int64), count, seed)
+    return vertices, faces.astype(np.int64)
 
 
 # --- PLY ----------------------------------------------------------------------------------------
