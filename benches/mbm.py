@@ -81,7 +81,8 @@ class Reference:
         """Per configuration of ``qs`` (``None``: no answer, not free), whether PyBullet finds
         it free of the scene's obstacles and of self-collision."""
         scene, w = problem.scene, self.world
-        if scene.robot.describe() != w.robot.describe():
+        # the problems share one robot object: compare descriptions only when they do not
+        if scene.robot is not w.robot and scene.robot.describe() != w.robot.describe():
             raise ValueError(f"{problem.name}: the reference holds another robot")
         shapes = [self._body(o) for o in scene.obstacles]
         w.boxes[:] = [b for b, _ in shapes]
@@ -140,9 +141,10 @@ def _ranked_starts(task: ReachTask, q: np.ndarray) -> np.ndarray:
     if len(order) == 0:
         return q[:0]
     ranked = q[order]
-    leaders = _cluster_leaders(ranked)
-    chosen = set(leaders)
-    return ranked[leaders + [i for i in range(len(ranked)) if i not in chosen]]
+    leaders = np.asarray(_cluster_leaders(ranked), dtype=np.int64)
+    rest = np.ones(len(ranked), dtype=bool)
+    rest[leaders] = False
+    return ranked[np.concatenate([leaders, np.flatnonzero(rest)])]
 
 
 def _alternate(a: np.ndarray, b: np.ndarray) -> np.ndarray:
