@@ -11,8 +11,11 @@ samples are scored; q_o is the (1 − 1e-3) quantile of those scores; the level 
 percentile of the q_o, rounded down to two decimals.
 
 Run: ``python scripts/domain_levels.py [--observations 20] [--draws 20000]
-[--domains completion grasp completion-views]`` (``completion-views``: the completion
-domain's depth-camera views, ``VIEW_LEVEL``).
+[--domains completion grasp completion-views objects objects-views grasp-objects]``
+(``completion-views``: the completion domain's depth-camera views, ``VIEW_LEVEL``;
+``objects``, ``objects-views``, ``grasp-objects``: the shipped ``objects`` prior's held-out
+random_urdfs objects, cut, seen and grasped — the domains' ``OBJECTS_LEVEL`` and
+``OBJECTS_VIEW_LEVEL``).
 """
 
 from __future__ import annotations
@@ -32,6 +35,12 @@ def quantiles(name: str, n_obs: int, draws: int, batch: int = 1024) -> np.ndarra
         d = domains.get(name, layouts=("default", "ood"))
     elif name == "completion-views":  # the depth-camera views (VIEW_LEVEL)
         d = domains.get("completion").configured(observation="view")
+    elif name == "objects":  # the objects prior's held-out objects, cut (OBJECTS_LEVEL)
+        d = domains.get("completion").configured(prior_source="objects")
+    elif name == "objects-views":  # ... and seen by a camera (OBJECTS_VIEW_LEVEL)
+        d = domains.get("completion").configured(prior_source="objects", observation="view")
+    elif name == "grasp-objects":  # ... and grasped (grasp's OBJECTS_LEVEL)
+        d = domains.get("grasp", layouts=("default", "ood")).configured(prior_source="objects")
     else:
         d = domains.get(name)
     prior = d.prior()

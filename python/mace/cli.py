@@ -38,6 +38,8 @@ _TRAIN = {
 #: Domains whose ``--prior PATH`` (a point-cloud prior's file, ``mace train shapes``'
 #: ``OUT/shapes.pt``) the command line adds; the reach domain adds its own.
 _SHAPE_PRIOR_DOMAINS = ("completion", "grasp")
+#: The shipped point-cloud priors that ``--prior NAME`` takes.
+_SHAPE_PRIORS = ("boxes", "airplanes", "objects")
 
 #: IK settings that choose the robot: options of ``mace train ik`` only (the Panda priors'
 #: robot is fixed).
@@ -450,8 +452,9 @@ def _add_prior_option(p: argparse.ArgumentParser, d: Any) -> None:
             "--prior",
             default=None,
             metavar="PATH",
-            help=f"a point-cloud prior's file (mace train shapes' OUT/shapes.pt) instead of "
-            f"the shipped {d.prior_source!r}",
+            help=f"a point-cloud prior's file (mace train shapes' OUT/shapes.pt), or a shipped "
+            f"point-cloud prior's name ({', '.join(_SHAPE_PRIORS)}), instead of "
+            f"{d.prior_source!r}",
         )
 
 
@@ -462,6 +465,8 @@ def _with_prior(d: Any, args: argparse.Namespace) -> Any:
         return d
     from mace import priors
 
+    if path in _SHAPE_PRIORS:
+        return d.configured(prior_source=path)
     try:
         model = priors.load_file(path)
     except InputError as e:

@@ -10,6 +10,12 @@ boxes      :class:`mace.models.LatentPriorVAE` over the point-cloud VAE trained 
            procedural boxes (completion domain); reproduce with ``mace train boxes``.
 airplanes  :class:`mace.models.LatentPriorVAE` over the point-cloud VAE trained on 4000
            procedural airplanes (grasping domain, σ_z = 0.2); ``mace train airplanes``.
+objects    the point-cloud VAE trained on a fixed 900 of pybullet_data's 1000 ``random_urdfs``
+           meshes (899 readable; ``mace train shapes --data <pybullet_data>/random_urdfs
+           --metres-per-unit 0.015``, ``scripts/objects_training.md``); its
+           ``metadata["convention"]`` is the data convention. ``--prior objects`` in the
+           completion and grasp domains makes their held-out observations the 100 held-out
+           objects (views or cuts; grasps on the meshes).
 panda-ik   :class:`mace.models.AutoregressiveIK`, the Panda's inverse-kinematics prior trained
            on collision-free ``(q, ee(q))`` pairs (reach domain). It is conditional: pass the
            end-effector target at load time, ``load("panda-ik", target=(x, y, z))``, or later
@@ -145,8 +151,18 @@ def _load_airplanes(proxy: str = "latent", sigma: float | None = None) -> Any:
     return LatentPriorVAE(load_vae("airplanes.pt"), proxy=proxy, sigma=sigma)  # type: ignore[arg-type]
 
 
+def _load_objects(proxy: str = "latent", sigma: float | None = None) -> Any:
+    from mace.models.vae import LatentPriorVAE
+
+    vae = load_vae("objects.pt")
+    model = LatentPriorVAE(vae, proxy=proxy, sigma=sigma)  # type: ignore[arg-type]
+    model.metadata = getattr(vae, "metadata", {})
+    return model
+
+
 register("boxes", _load_boxes)
 register("airplanes", _load_airplanes)
+register("objects", _load_objects)
 
 
 def load_file(path: str | os.PathLike[str], **kwargs: Any) -> Any:

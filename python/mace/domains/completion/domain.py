@@ -35,6 +35,7 @@ import numpy as np
 from mace import _validate as v
 from mace import data, plots, priors, tasks
 from mace.data.io import LargeCloudWarning, subsample
+from mace.domains import _objects
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import (
     CloudDomainMixin,
@@ -51,6 +52,9 @@ from mace.schedule import Schedule
 __all__ = [
     "DOMAIN",
     "LEVEL",
+    "OBJECTS_LEVEL",
+    "OBJECTS_VIEW_LEVEL",
+    "OBJECT_VIEWS",
     "MAX_OBSERVED_POINTS",
     "SCHEDULE",
     "VIEW_LEVEL",
@@ -72,6 +76,22 @@ LEVEL = 0.47
 #: draws: the 5th percentile of the per-view (1 − 1e-3) quantiles is 0.5952, their median
 #: 0.727.
 VIEW_LEVEL = 0.59
+#: The levels of a folder prior's held-out objects (``prior_source="objects"`` or ``data``),
+#: plane cuts and views, by the same rule on the shipped ``objects`` prior
+#: (``scripts/domain_levels.py --domains objects objects-views``): cuts, 10 observations ×
+#: 4096 draws, 5th percentile 0.0122 (median 0.158); views, 20 × 10,000, 5th percentile
+#: 0.0187 (median 0.080, min 0.0004). The objects' scores spread over two decades from one
+#: observation to the next (their Chamfer sums are larger than the boxes'), so a level that
+#: holds on 95% of them is loose on most: ``benches/objects.py`` conditions each view on the
+#: 99th percentile of its own prior scores instead.
+OBJECTS_LEVEL = 0.01
+OBJECTS_VIEW_LEVEL = 0.01
+#: Observations per held-out object: observation ``i`` of a folder prior's objects is
+#: held-out object ``i // OBJECT_VIEWS``, cut or seen from observation ``i``'s own seed.
+OBJECT_VIEWS = 2
+#: The objects' camera distance, in prior units (the median object's radius is 1; 50° of
+#: view at 3.5 spans ±1.6, the largest training object's radius).
+OBJECT_CAMERA_DISTANCE = 3.5
 #: The seed's completion schedule (appendix C), with :data:`LEVEL`.
 SCHEDULE = Schedule(
     steps=4000, samples=256, resample_every=128, batch=128, quantile=1 / 32, lr=1e-3, level=LEVEL
@@ -110,11 +130,13 @@ class ViewedBox(CutBox):
     view: data.DepthView | None = field(default=None, repr=False)
 
 
-def view_camera(seed: int | np.random.Generator, target: Any = (0.0, 0.0, 0.0)) -> data.Camera:
-    """The held-out views' camera: 160 × 120 pixels, 50° horizontal field of view, 2 m from
-    ``target`` (the box's centre), looking at it from a direction at a uniform azimuth and
-    10°–60° above the horizon, 2 mm depth noise (its own seed), all drawn from ``seed`` (a
-    generator, or an integer) alone."""
+def view_camera(
+    seed: int | np.random.Generator, target: Any = (0.0, 0.0, 0.0), distance: float = 2.0
+) -> data.Camera:
+    """The held-out views' camera: 160 × 120 pixels, 50° horizontal field of view,
+    ``distance`` (2 m) from ``target`` (the box's centre), looking at it from a direction at
+    a uniform azimuth and 10°–60° above the horizon, 2 mm depth noise (its own seed), all
+    drawn from ``seed`` (a generator, or an integer) alone."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng([seed, 0x5EE])
     azimuth = rng.uniform(-np.pi, np.pi)
     elevation = np.radians(rng.uniform(10.0, 60.0))
@@ -127,7 +149,11 @@ def view_camera(seed: int | np.random.Generator, target: Any = (0.0, 0.0, 0.0)) 
     )
     target = np.asarray(target, dtype=np.float64)
     return data.Camera.look_at(
-        target + 2.0 * direction, target, fov=50.0, noise=0.002, seed=int(rng.integers(2**31))
+        target + float(distance) * direction,
+        target,
+        fov=50.0,
+        noise=0.002,
+        seed=int(rng.integers(2**31)),
     )
 
 
@@ -150,6 +176,7 @@ class CompletionDomain(CloudDomainMixin, Domain):
     title: ClassVar[str] = "point-cloud completion: a whole box from a partial cloud"
     schedule: ClassVar[Schedule] = SCHEDULE
     methods: ClassVar[tuple[str, ...]] = ("prior", "mace", "subset")
+    baselines: ClassVar[tuple[str, ...]] = ("retrieval",)
     sample_distance: ClassVar[str] = "chamfer"
 
     k: int = 5
@@ -159,6 +186,11 @@ class CompletionDomain(CloudDomainMixin, Domain):
     #: The prior: the shipped ``"boxes"`` or a shape prior's file (``mace train shapes``'
     #: ``OUT/shapes.pt``; ``--prior PATH``), :func:`mace.priors.load`.
     prior_source: str = "boxes"
+    #: The folder a ``mace train shapes`` prior was trained on: the held-out observations are
+    #: then its held-out objects (:mod:`mace.domains._objects`; the shipped ``"objects"``
+    #: prior finds pybullet_data's ``random_urdfs`` itself), and ``"retrieval"`` searches its
+    #: training objects.
+    data: str | None = None
     observation: str = "cut"
     free_space: bool = True
     #: ``mace infer completion`` reads a depth image (--depth, --camera) instead of a cloud.
@@ -210,6 +242,13 @@ class CompletionDomain(CloudDomainMixin, Domain):
                 action="store_true",
                 help="held-out observations are depth-camera views instead of plane cuts",
             )
+            parser.add_argument(
+                "--data",
+                default=None,
+                metavar="DIR",
+                help="the folder --prior was trained on (mace train shapes): the held-out "
+                "observations are its held-out objects",
+            )
         parser.add_argument(
             "--no-free-space",
             action="store_true",
@@ -219,6 +258,7 @@ class CompletionDomain(CloudDomainMixin, Domain):
     def from_arguments(self, args: Any, command: str) -> tuple[Domain, dict[str, Any]]:
         d = self.configured(
             observation="view" if getattr(args, "views", False) else None,
+            data=getattr(args, "data", None),
             free_space=False if getattr(args, "no_free_space", False) else None,
         )
         options: dict[str, Any] = {}
@@ -233,17 +273,27 @@ class CompletionDomain(CloudDomainMixin, Domain):
     def prior(self, observation: Observation | None = None) -> Any:
         return priors.load(self.prior_source)
 
+    @property
+    def objects(self) -> bool:
+        """Whether the held-out observations are a folder prior's objects (``data`` given, or
+        the shipped ``"objects"`` prior)."""
+        return self.data is not None or self.prior_source == _objects.OBJECTS_PRIOR
+
     def schedule_for(self, observation: Observation) -> Schedule:
-        """The seed's schedule; a view's event has its own level (:data:`VIEW_LEVEL`)."""
-        if isinstance(observation, ViewedBox):
-            return self.schedule.replace(level=VIEW_LEVEL)
-        return self.schedule
+        """The seed's schedule; a view's event has its own level (:data:`VIEW_LEVEL`), a
+        folder prior's objects theirs (:data:`OBJECTS_LEVEL`, :data:`OBJECTS_VIEW_LEVEL`)."""
+        view = isinstance(observation, ViewedBox)
+        if self.objects:
+            return self.schedule.replace(level=OBJECTS_VIEW_LEVEL if view else OBJECTS_LEVEL)
+        return self.schedule.replace(level=VIEW_LEVEL) if view else self.schedule
 
     def observations(self, n: int, seed: int = 0) -> list[Observation]:
         """``n`` held-out boxes, each cut by a random plane; observation ``i`` is made from
         its own seed sequence of (``"completion"``, ``seed``, ``i``) (see the module doc)."""
         n = v.positive_int("n", n)
         seed = observation_seed(seed)
+        if self.objects:
+            return [self._object(seed, i) for i in range(n)]
         out: list[Observation] = []
         for i in range(n):
             box_rng, cut_rng, view_rng = observation_rngs(self.name, seed, i, 3)
@@ -265,6 +315,50 @@ class CompletionDomain(CloudDomainMixin, Domain):
                 )
             )
         return out
+
+    def _object(self, seed: int, i: int) -> CutBox:
+        """Observation ``i`` of ``seed`` of a folder prior: held-out object
+        ``i // OBJECT_VIEWS``, cut by a random plane or seen by :func:`view_camera` at
+        :data:`OBJECT_CAMERA_DISTANCE`, from observation ``i``'s own generators."""
+        _, cut_rng, view_rng = observation_rngs(self.name, seed, i, 3)
+        obj = _objects.heldout_object(self.prior_source, i // OBJECT_VIEWS, self.data)
+        what = f"object {obj.file} ({i % OBJECT_VIEWS + 1} of {OBJECT_VIEWS})"
+        if self.observation == "cut":
+            partial, plane = data.random_cut(obj.truth, seed=cut_rng)
+            return CutBox(name=f"{what} of seed {seed}", group="cut objects", truth=obj.truth,
+                          seed=seed, index=i, partial=partial, plane=plane)  # fmt: skip
+        camera = view_camera(view_rng, distance=OBJECT_CAMERA_DISTANCE)
+        view = data.depth_view(obj.mesh, camera)
+        return _viewed(view, obj.truth, f"{what} of seed {seed}, view", "viewed objects",
+                       seed, i, view_rng)  # fmt: skip
+
+    def baseline(
+        self, method: str, observation: Observation, task: Any, seed: int, runs: Mapping[str, Run]
+    ) -> Run:
+        """``"retrieval"``: the training objects of a folder prior ranked by the one-sided
+        Chamfer from the observation (the task's, without its free-space term), best first
+        (:attr:`draws` of them) — the nearest-neighbour baseline a completion must beat."""
+        if method != "retrieval":
+            return super().baseline(method, observation, task, seed, runs)
+        if not self.objects:
+            raise v.fail("methods", "retrieval only on a folder prior's objects (data=DIR or "
+                         "the 'objects' prior)", method)  # fmt: skip
+        import time
+
+        import torch
+
+        t0 = time.perf_counter()
+        train = _objects.training_clouds(self.prior_source, self.data)
+        o = _cut(observation)
+        if isinstance(o, ViewedBox) and o.view is not None:
+            judge: Any = tasks.ViewTask(o.view, k=self.k, tau=self.tau, free_space=False,
+                                        points=o.partial)  # fmt: skip
+        else:
+            judge = tasks.CompletionTask(o.partial, o.plane, k=self.k, tau=self.tau)
+        score = torch.as_tensor(judge.score(train)).double()
+        order = torch.argsort(score, descending=True, stable=True)[: self.draws]
+        picked = torch.from_numpy(np.ascontiguousarray(train[order.numpy()]))
+        return Run(method, picked, time.perf_counter() - t0)
 
     def task(self, observation: Observation) -> tasks.CompletionTask | tasks.ViewTask:
         o = _cut(observation)
@@ -411,18 +505,26 @@ def _view(
     :func:`view_camera` drawn from ``rng``."""
     centre = (0.0, 0.0, float(params.size[0, 2]) / 2)
     view = data.depth_view(data.box_mesh(params), view_camera(rng, centre))
+    return _viewed(view, truth, f"box {i} of seed {seed}, view", "viewed boxes", seed, i, rng)
+
+
+def _viewed(
+    view: data.DepthView,
+    truth: np.ndarray,
+    name: str,
+    group: str,
+    seed: int,
+    i: int,
+    rng: np.random.Generator,
+) -> ViewedBox:
+    """A held-out view: its returns cut to a random :data:`VIEW_POINTS` of them."""
     partial = view.points
     if len(partial) > VIEW_POINTS:
         partial = subsample(partial, VIEW_POINTS, int(rng.integers(2**63)))
-    return ViewedBox(
-        name=f"box {i} of seed {seed}, view",
-        group="viewed boxes",
-        truth=truth,
-        seed=seed,
-        index=i,
-        partial=partial,
-        view=view,
-    )
+    if len(partial) == 0:
+        raise InputError(f"{name}: the camera saw nothing of the object")
+    return ViewedBox(name=name, group=group, truth=truth, seed=seed, index=i, partial=partial,
+                     view=view)  # fmt: skip
 
 
 def _cut(observation: Observation) -> CutBox:

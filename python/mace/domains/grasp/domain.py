@@ -30,6 +30,7 @@ import torch
 
 from mace import _validate as v
 from mace import baselines, data, plots, priors, tasks
+from mace.domains import _objects
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import (
     CloudDomainMixin,
@@ -43,7 +44,7 @@ from mace.domains._common import (
 from mace.models.cvae import contact_condition
 from mace.schedule import Schedule
 
-__all__ = ["DOMAIN", "LAYOUTS", "LEVEL", "SCHEDULE", "Grasp", "GraspDomain"]
+__all__ = ["DOMAIN", "LAYOUTS", "LEVEL", "OBJECTS_LEVEL", "SCHEDULE", "Grasp", "GraspDomain"]
 
 #: The seed's grasping schedule (appendix A).
 #: The level of the event S ≥ level that ``method="subset"`` conditions on, by the rule of
@@ -52,6 +53,11 @@ __all__ = ["DOMAIN", "LAYOUTS", "LEVEL", "SCHEDULE", "Grasp", "GraspDomain"]
 #: the 5th percentile of the per-observation (1 − 1e-3) quantiles is 0.6875; their median
 #: 0.763). (On the held-out stream before observations had seeds of their own it was 0.53.)
 LEVEL = 0.68
+#: The level of a folder prior's held-out objects (``prior_source="objects"`` or ``data``),
+#: by the same rule on the shipped ``objects`` prior (``scripts/domain_levels.py --domains
+#: grasp-objects``, 10 objects × both layouts × 4096 draws: the 5th percentile of the
+#: quantiles is 0.0545, their median 0.486).
+OBJECTS_LEVEL = 0.05
 SCHEDULE = Schedule(
     steps=2500, samples=256, resample_every=32, batch=128, quantile=1 / 16, lr=2e-4, level=LEVEL
 )
@@ -69,6 +75,9 @@ class Grasp(Observation):
     layout: Any = "default"
     radius: float = 0.04
     contacts: Any = field(default=None, repr=False)
+    #: ``(vertices, faces)`` of a folder prior's held-out object: the fingers close on the
+    #: mesh itself (None: on ``truth``, the cloud).
+    mesh: Any = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -98,6 +107,11 @@ class GraspDomain(CloudDomainMixin, Domain):
     #: ``OUT/shapes.pt``; ``--prior PATH``), :func:`mace.priors.load`.
     prior_source: str = "airplanes"
     radius: float = 0.04
+    #: The folder a ``mace train shapes`` prior was trained on: the held-out observations are
+    #: then its held-out objects, the fingers closing on their meshes
+    #: (:mod:`mace.domains._objects`; the shipped ``"objects"`` prior finds pybullet_data's
+    #: ``random_urdfs`` itself). The CVAE baseline (trained on airplanes) is not run there.
+    data: str | None = None
 
     def __post_init__(self) -> None:
         for layout in self.layouts:
@@ -116,6 +130,14 @@ class GraspDomain(CloudDomainMixin, Domain):
     )
 
     def add_arguments(self, parser: Any, command: str) -> None:
+        if command in ("demo", "eval"):
+            parser.add_argument(
+                "--data",
+                default=None,
+                metavar="DIR",
+                help="the folder --prior was trained on (mace train shapes): the held-out "
+                "observations are its held-out objects, grasped on their meshes",
+            )
         if command == "demo":
             parser.add_argument(
                 "--ood", action="store_true", help="the out-of-distribution finger layout"
@@ -136,14 +158,37 @@ class GraspDomain(CloudDomainMixin, Domain):
             )
 
     def from_arguments(self, args: Any, command: str) -> tuple[Domain, dict[str, Any]]:
+        d = self.configured(data=getattr(args, "data", None))
         if command == "demo":
-            return self.configured(layouts=("ood",) if args.ood else ("default",)), {}
+            return d.configured(layouts=("ood",) if args.ood else ("default",)), {}
         if command == "eval":
-            return self.configured(layouts=tuple(args.layouts), draws=args.samples), {}
-        return self, {}
+            return d.configured(layouts=tuple(args.layouts), draws=args.samples), {}
+        return d, {}
 
     def prior(self, observation: Observation | None = None) -> Any:
         return priors.load(self.prior_source)
+
+    @property
+    def objects(self) -> bool:
+        """Whether the held-out observations are a folder prior's objects."""
+        return self.data is not None or self.prior_source == _objects.OBJECTS_PRIOR
+
+    def schedule_for(self, observation: Observation) -> Schedule:
+        """The seed's schedule; a folder prior's objects have their level
+        (:data:`OBJECTS_LEVEL`)."""
+        if self.objects:
+            return self.schedule.replace(level=OBJECTS_LEVEL)
+        return self.schedule
+
+    def _check_methods(self, methods: Any = None, default: Any = None) -> tuple[str, ...]:
+        """As the base class; on a folder prior's objects the default leaves out the CVAE
+        baseline (trained on airplanes only)."""
+        if self.objects:
+            if methods is None and default is None:
+                default = tuple(m for m in self.methods if m != "cvae")
+            elif methods is None:
+                default = tuple(m for m in default if m != "cvae")
+        return super()._check_methods(methods, default)
 
     def observations(self, n: int, seed: int = 0) -> list[Observation]:
         """``n`` held-out airplanes, each grasped with every layout of :attr:`layouts` (all
@@ -153,6 +198,8 @@ class GraspDomain(CloudDomainMixin, Domain):
         seed = observation_seed(seed)
         for layout in self.layouts:
             v.choice("layouts", layout, LAYOUTS)
+        if self.objects:
+            return self._objects(n, seed)
         clouds = [_heldout_airplane(seed, i) for i in range(n)]
         return [
             Grasp(
@@ -168,11 +215,33 @@ class GraspDomain(CloudDomainMixin, Domain):
             for i in range(n)
         ]
 
+    def _objects(self, n: int, seed: int) -> list[Observation]:
+        """Held-out objects ``0 .. n − 1`` (modulo their number) of a folder prior, each
+        grasped with every layout, the fingers closing on its mesh. (No randomness: the
+        objects are in their files' pose, as the training clouds are; ``seed`` only names
+        them.)"""
+        objs = [_objects.heldout_object(self.prior_source, i, self.data) for i in range(n)]
+        return [
+            Grasp(
+                name=f"object {obj.file} of seed {seed}, {layout} fingers",
+                group=f"{layout} fingers (objects)",
+                truth=obj.truth,
+                seed=seed,
+                index=i,
+                layout=layout,
+                radius=self.radius,
+                mesh=obj.mesh,
+            )  # fmt: skip
+            for layout in self.layouts
+            for i, obj in enumerate(objs)
+        ]
+
     def task(self, observation: Observation) -> tasks.GraspTask:
         o = _grasp(observation)
         if o.contacts is not None:
             return tasks.GraspTask.from_observation(o.contacts)
-        return tasks.GraspTask(o.truth, fingers=o.layout, radius=o.radius)
+        truth = o.mesh if o.mesh is not None else o.truth
+        return tasks.GraspTask(truth, fingers=o.layout, radius=o.radius)
 
     def draw(self, model: Any, observation: Observation, seed: int) -> Any:
         return seeded_sample(model, self.draws, seed)
@@ -186,6 +255,9 @@ class GraspDomain(CloudDomainMixin, Domain):
     ) -> Run:
         if method != "cvae":
             return super().baseline(method, observation, task, seed, runs)
+        if self.objects:
+            raise v.fail("methods", "no CVAE on a folder prior's objects (the baseline is "
+                         "trained on airplanes)", method)  # fmt: skip
         model = _shipped_cvae()
         t0 = time.perf_counter()
         c = contact_condition(task.contacts, task.observation[1])
