@@ -22,6 +22,7 @@ import mace
 from mace.campaign import CheckpointError
 from mace.errors import FormatError, InputError, SimulationError
 from mace.executors import RayExecutor, SerialExecutor, get_executor
+from mace.inference import runtime
 from mace.models import Gaussian, LatentPriorVAE, PointCloudVAE
 
 KW: dict[str, Any] = dict(steps=12, samples=32, resample_every=3, quantile=0.25, lr=0.05)
@@ -410,7 +411,7 @@ def test_a_sigint_that_a_library_swallows_still_interrupts(monkeypatch: pytest.M
             pass
         return 0.0
 
-    monkeypatch.setattr(mace.tuning, "warm_up", swallowing_warm_up)
+    monkeypatch.setattr(runtime, "warm_up", swallowing_warm_up)
     result = mace.tune(Gaussian(2), Slow((1.0, 0.0)), **SLOW_RUN)
     assert result.interrupted and len(result.history) == 0
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

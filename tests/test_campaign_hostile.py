@@ -24,8 +24,9 @@ import torch
 from torch import Tensor
 
 import mace
-from mace import _digest, _saves
+from mace import _digest
 from mace.campaign import CheckpointError
+from mace.inference import saves as _saves
 from mace.models import Gaussian
 
 HERE = Path(__file__).resolve().parent

@@ -29,8 +29,9 @@ import torch
 from torch import Tensor
 
 import mace
-from mace import _saves, _trainloop, _weights
+from mace import _trainloop, _weights
 from mace.errors import FormatError, InputError
+from mace.inference import saves as _saves
 from mace.models import Gaussian, LatentPriorVAE, PointCloudVAE
 from mace.models.autoregressive import AutoregressiveIK
 from mace.models.cvae import ContactCVAE

@@ -15,14 +15,15 @@ from mace import (
     data,
     domains,
     executors,
+    inference,
     models,
     priors,
     robots,
     scoring,
     tasks,
+    tuning,
 )
 from mace._core import __version__
-from mace._saves import register_sample_type
 from mace.campaign import Campaign, tune_many
 from mace.errors import (
     FormatError,
@@ -31,9 +32,12 @@ from mace.errors import (
     SimulationError,
     TuningError,
 )
+from mace.inference.protocols import Model, Task
+from mace.inference.result import TuneResult
+from mace.inference.saves import register_sample_type
+from mace.inference.tune import tune
 from mace.schedule import Schedule
 from mace.scoring import num_threads, set_num_threads
-from mace.tuning import Model, Task, TuneResult, tune
 
 __all__ = [
     "FormatError",
@@ -52,6 +56,7 @@ __all__ = [
     "data",
     "domains",
     "executors",
+    "inference",
     "models",
     "num_threads",
     "priors",
@@ -62,4 +67,5 @@ __all__ = [
     "tasks",
     "tune",
     "tune_many",
+    "tuning",
 ]

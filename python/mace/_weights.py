@@ -92,7 +92,7 @@ def save_weights(
     ``mace_version``, ``metadata`` (how the weights were made) and ``packed`` (see
     :func:`pack_state`) — that :func:`read_weights` reads with ``weights_only=True``.
     """
-    from mace import __version__
+    from mace._core import __version__
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import dataclasses
 import errno
 import fcntl
 import hashlib
@@ -28,12 +27,16 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from torch import Tensor
-
-from mace import _digest, _files, _saves
+from mace import _digest, _files
 from mace import _validate as v
-from mace.errors import FormatError, InputError, SimulationError
+from mace.errors import FormatError, InputError
 from mace.executors import WorkerLost, get_executor
+from mace.inference import saves as _saves
+from mace.inference.arguments import resolve_arguments
+from mace.inference.checks import check_duck
+from mace.inference.restarts import Failed, arrived, combine_restarts, restart_seeds
+from mace.inference.result import TuneResult
+from mace.inference.tune import own_model_unit, tune_unit
 
 __all__ = ["Campaign", "CheckpointError", "tune_many"]
 
@@ -110,101 +113,6 @@ class Campaign(list):  # type: ignore[type-arg]
             f"Campaign({len(self.completed)}/{len(self)} done{failed}{resumed}{flags}, "
             f"executor={self.executor!r}, time={self.timings.get('total', math.nan):.2f}s)"
         )
-
-
-# --------------------------------------------------------------------------------------------
-# One tuning (the unit an executor runs) and restarts
-# --------------------------------------------------------------------------------------------
-
-
-@dataclasses.dataclass(frozen=True)
-class _Failed:
-    error: BaseException
-
-
-@dataclasses.dataclass(frozen=True)
-class _Delta:
-    """A tuned model on its way back from a worker: the ``state_dict`` entries that differ
-    from the prior's (the prior's frozen parts are not sent back)."""
-
-    kind: str
-    tensors: dict[str, Tensor]
-
-
-def _tune_unit(model: Any, item: tuple[Any, int, dict[str, Any], bool, bool]) -> Any:
-    """One :func:`mace.tune` run. With ``catch``, a task's own bad input or scores become a
-    :class:`_Failed` instead of stopping the other runs; with ``slim``, the tuned model
-    travels back as a :class:`_Delta` against ``model``."""
-    from mace.tuning import tune
-
-    task, seed, kwargs, catch, slim = item
-    try:
-        result = tune(model, task, seed=seed, restarts=1, **kwargs)
-    except (SimulationError, InputError) as e:
-        if not catch:
-            raise
-        return _Failed(e)
-    if slim:
-        kind, tensors, partial = _saves.model_delta(result.model, model)
-        if partial:
-            result.model = _Delta(kind, tensors)
-    return result
-
-
-def _own_model_unit(_shared: Any, item: tuple[Any, ...]) -> Any:
-    """:func:`_tune_unit` for a task that brings its own model (``tune_many`` given one
-    model per task): ``item`` is ``(model, task, seed, kwargs, catch)``; the tuned model
-    travels back whole."""
-    model, task, seed, kwargs, catch = item
-    return _tune_unit(model, (task, seed, kwargs, catch, False))
-
-
-def _arrived(result: Any, prior: Any) -> Any:
-    """A result from :func:`_tune_unit` with its tuned model rebuilt on a copy of ``prior``."""
-    if isinstance(result.model, _Delta):
-        model = copy.deepcopy(prior)
-        _saves.restore_model(model, result.model.kind, result.model.tensors, partial=True)
-        result.model = model
-    return result
-
-
-def restart_seeds(seed: int, restarts: int) -> list[int]:
-    """The seeds of ``restarts`` independent runs: ``seed`` first, then derived ones."""
-    from mace.tuning import _derived_seed
-
-    return [seed] + [_derived_seed(seed, 1000 + r) for r in range(1, restarts)]
-
-
-def combine_restarts(runs: Sequence[Any], seeds: Sequence[int]) -> Any:
-    """The run whose last draw has the highest working level (ties: the earliest), with
-    ``restarts`` listing every run."""
-    levels = [r.history.last("level") for r in runs]
-    pick = max(
-        range(len(runs)), key=lambda i: (-math.inf if math.isnan(levels[i]) else levels[i], -i)
-    )
-    chosen = runs[pick]
-    chosen.config["restarts"] = len(runs)
-    chosen.restarts = [
-        {"seed": sd, "level": lv, "time_s": r.timings["total"], "kept": i == pick}
-        for i, (sd, lv, r) in enumerate(zip(seeds, levels, runs, strict=True))
-    ]
-    chosen.timings = dict(chosen.timings, restarts_total=sum(r.timings["total"] for r in runs))
-    return chosen
-
-
-def run_restarts(
-    model: Any, task: Any, seed: int, restarts: int, kwargs: dict[str, Any], executor: Any
-) -> Any:
-    """``mace.tune(..., restarts=R, executor=...)``: the R runs on the executor."""
-    seeds = restart_seeds(seed, restarts)
-    ex = get_executor(executor)
-    items = [(task, sd, kwargs, False, ex.name != "serial") for sd in seeds]
-    runs: list[Any] = [None] * restarts
-    for i, run in ex.map(_tune_unit, items, shared=model):
-        if isinstance(run, WorkerLost):
-            raise run
-        runs[i] = _arrived(run, model)
-    return combine_restarts(runs, seeds)
 
 
 # --------------------------------------------------------------------------------------------
@@ -623,8 +531,6 @@ class _Checkpoint:
         """The saved result of task ``i``, or None when there is none; a save that is
         damaged, unfinished, not a folder, a link, or of another observation, task, prior or
         arguments is tuned again, with a warning."""
-        from mace.tuning import TuneResult
-
         folder = self.folder(i)
         try:
             st = os.lstat(folder)
@@ -788,8 +694,6 @@ def tune_many(
             save failed included — marked ``interrupted``; the saved ones are on disk, and a
             restart once there is room resumes from them.
     """
-    from mace.tuning import _check_duck, resolve_arguments
-
     tasks = list(tasks) if not isinstance(tasks, (str, bytes)) else [tasks]
     if not tasks:
         raise v.fail("tasks", "at least one task", tasks)
@@ -799,12 +703,12 @@ def tune_many(
         if checkpoint_dir is not None:
             raise v.fail("checkpoint_dir", "None when each task has its own model", checkpoint_dir)
         for m in model:
-            _check_duck(m, "model", ("sample", "log_prob", "tunable_parameters"))
+            check_duck(m, "model", ("sample", "log_prob", "tunable_parameters"))
         model = list(model)
     else:
-        _check_duck(model, "model", ("sample", "log_prob", "tunable_parameters"))
+        check_duck(model, "model", ("sample", "log_prob", "tunable_parameters"))
     for t in tasks:
-        _check_duck(t, "tasks", ("score",))
+        check_duck(t, "tasks", ("score",))
     for name in ("seed", "executor"):
         if name in tune_kwargs:
             raise v.fail(name, "not a tune_many keyword (use seeds=, executor=)", name)
@@ -869,12 +773,12 @@ def _run(
     interrupted = False
     unsaved: CheckpointError | None = None
     bar = tqdm(total=n, initial=n - len(todo), desc=f"tune_many ({ex.name})", disable=not progress)
-    stream = ex.map(_own_model_unit, items) if own else ex.map(_tune_unit, items, shared=model)
+    stream = ex.map(own_model_unit, items) if own else ex.map(tune_unit, items, shared=model)
     try:
         for u, value in stream:
             i, r = units[u]
-            if isinstance(value, (_Failed, WorkerLost)):
-                error = value.error if isinstance(value, _Failed) else value
+            if isinstance(value, (Failed, WorkerLost)):
+                error = value.error if isinstance(value, Failed) else value
                 if i not in errors:
                     errors[i] = error
                     log.warning("observation %d failed: %s: %s", i, type(error).__name__, error)
@@ -883,7 +787,7 @@ def _run(
             if value.interrupted:  # Ctrl-C inside a serial tuning: it returned early
                 interrupted = True
                 break
-            parts[i][r] = value if own else _arrived(value, model)
+            parts[i][r] = value if own else arrived(value, model)
             if len(parts[i]) == restarts and i not in errors:
                 runs = [parts[i][k] for k in range(restarts)]
                 del parts[i]

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from mace import _validate
 from mace.errors import InputError
 
 __all__ = [
@@ -907,8 +908,8 @@ def plot_scores(history: Any, axes: Any | None = None, title: str | None = None)
     against the step — and, in a second panel, the loss.
 
     Args:
-        history: a :class:`~mace.tuning.TuneResult` (its ``.history`` and ``.method``), a
-            :class:`~mace.tuning.History` or a mapping with the columns ``step``, ``mean``,
+        history: a :class:`~mace.TuneResult` (its ``.history`` and ``.method``), a
+            :class:`~mace.inference.History` or a mapping with the columns ``step``, ``mean``,
             ``max``, ``threshold`` (and optionally ``loss``).
         axes: None (a new figure: scores, and loss when there is one), one ``Axes``
             (scores only) or a sequence of one or two.
@@ -971,3 +972,69 @@ def save(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> str:
     fig.savefig(path, dpi=dpi, bbox_inches="tight", pad_inches=0.05)
     plt.close(fig)
     return path
+
+
+def plot_run(result: Any, axes: Any = None) -> tuple[Any, Any]:
+    """:meth:`mace.TuneResult.plot`: the run's curves against the step, one panel each
+    (``TuneResult.PANELS``); see there."""
+    import matplotlib.pyplot as plt
+
+    n_panels = len(result.PANELS)
+    if axes is None:
+        fig, grid = plt.subplots(2, 4, figsize=(15.0, 6.4), constrained_layout=True)
+        axes = list(grid.ravel()[:n_panels])
+        grid.ravel()[-1].set_axis_off()
+    ax_list = list(np.asarray(axes, dtype=object).ravel())
+    if not ax_list or len(ax_list) > n_panels:
+        raise _validate.fail(
+            "axes", f"one Axes or a sequence of 1 to {n_panels} Axes", len(ax_list)
+        )
+    fig = ax_list[0].figure
+    h = result.history
+    d = h.resampled & ~np.isnan(h.level) if len(h) else np.zeros(0, bool)
+    for name, ax in zip(result.PANELS, ax_list, strict=False):
+        if name == "scores":
+            ax.plot(h.step, h.mean, label="mean")
+            ax.plot(h.step, h.max, label="max")
+            ax.plot(h.step, h.threshold, label="elite threshold")
+            ax.set_ylabel("score")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(f"method={result.method!r}")
+            ax.legend(loc="lower right")
+        elif name == "loss":
+            if np.all(np.isnan(h.loss)):
+                ax.text(0.5, 0.5, f"no loss (method={result.method!r})", ha="center")
+                ax.set_axis_off()
+                continue
+            ax.plot(h.step, h.loss, color="C3")
+            ax.set_ylabel("loss")
+            ax.set_title("loss")
+        elif name == "level":
+            ax.plot(h.step[d], h.level[d], ".-", label="working level")
+            if not np.all(np.isnan(h.above[d])):
+                ax.plot(h.step[d], h.above[d], ".-", label="fraction ≥ level")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title("levels")
+            ax.legend(loc="lower right")
+        elif name == "ess":
+            ax.plot(h.step[d], h.ess[d], ".-", color="C4")
+            ax.set_yscale("log")
+            ax.set_title("ESS fraction (weights back to the prior)")
+        elif name == "kl":
+            ax.plot(h.step[d], h.kl[d], ".-", color="C5")
+            ax.set_title("KL(current ‖ prior), nats")
+        elif name == "diversity":
+            ax.plot(h.step[d], h.diversity[d], ".-", color="C6")
+            ax.set_title("diversity (task)")
+        elif name == "pcn":
+            if np.all(np.isnan(h.acceptance[d])):
+                ax.text(0.5, 0.5, "no pCN moves (method='subset' only)", ha="center")
+                ax.set_axis_off()
+                continue
+            ax.plot(h.step[d], h.acceptance[d], ".-", label="acceptance")
+            ax.plot(h.step[d], h.beta[d], ".-", label="β")
+            ax.set_ylim(0, 1.02)
+            ax.set_title("pCN moves")
+            ax.legend(loc="upper right")
+        ax.set_xlabel("step")
+    return fig, axes

@@ -413,7 +413,7 @@ class Domain:
         else is a :meth:`baseline`. The prior is loaded once (or ``prior`` is used) and never
         changed. Returns ``{method: Run}`` in the order given.
         """
-        import mace
+        from mace.inference.tune import tune
 
         methods = self._check_methods(methods)
         seed = v.seed("seed", seed)
@@ -427,7 +427,7 @@ class Domain:
             elif m in TUNE_METHODS:
                 t0 = time.perf_counter()
                 start = self.subset_model(base) if m == "subset" else base
-                result = mace.tune(
+                result = tune(
                     start, task, schedule=sched, method=m, seed=seed, progress=progress,
                     **self.tune_kwargs(m),
                 )  # fmt: skip

@@ -1,4 +1,4 @@
-"""The per-draw diagnostics of :func:`mace.tune` (see :class:`mace.tuning.History`).
+"""The per-draw diagnostics of :func:`mace.tune` (see :class:`mace.inference.history.History`).
 
 One :class:`Diagnostics` per run measures, on every draw: the working level, the fraction of
 the draw above the user's level, the ESS of the importance weights back to the prior, the
@@ -10,10 +10,13 @@ diversity at most :data:`DIVERSITY_ROWS`.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import torch
 from torch import Tensor
+
+from mace.inference.runtime import torch_threads
 
 __all__ = ["DIVERSITY_ROWS", "ROWS", "Diagnostics"]
 
@@ -85,12 +88,8 @@ class Diagnostics:
     ) -> dict[str, float]:
         """The diagnostics of one draw of the current model (``weights=False``: leave the
         ESS and KL to the caller, NaN here)."""
-        import time
-
-        from mace.tuning import _torch_threads
-
         t0 = time.perf_counter()
-        with _torch_threads(1):  # tiny tensors: threads only cost here
+        with torch_threads(1):  # tiny tensors: threads only cost here
             ess, kl = self.weights(x) if weights else (math.nan, math.nan)
             div = self.diversity(x)
         out = {
