@@ -15,9 +15,7 @@ import import_graph  # noqa: E402
 
 #: The circles still there (see issue #22); each one removed leaves this list.
 REMAINING = [
-    "mace.collision <-> mace.collision_matrix <-> mace.data.io <-> mace.metrics <-> "
-    "mace.robots <-> mace.scoring <-> mace.tasks.grasp <-> mace.tasks.reach <-> mace.tasks.scenes",
-    "mace._arrays <-> mace._validate",
+    "mace.collision <-> mace.collision_matrix <-> mace.robots",
 ]
 
 

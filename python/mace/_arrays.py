@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from mace import _validate
+from mace._validate import plain_tensor as _plain_tensor
 from mace.errors import InputError
 
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
@@ -90,24 +91,6 @@ def _float_for(dtype: np.dtype) -> np.dtype:
     if dtype.kind in "iu" and dtype.itemsize >= 4:
         return np.dtype(np.float64)
     return np.dtype(np.float32)
-
-
-def _plain_tensor(x: Any, arg: str, cpu: bool = True) -> Any:
-    """A detached, dense, strided tensor (on the CPU unless ``cpu`` is False) with its
-    negative/conjugate bits resolved (what ``.numpy()`` accepts); meta and nested tensors,
-    which hold no plain data, are refused."""
-    import torch
-
-    if x.is_meta or x.device.type == "meta":
-        raise _validate.fail(arg, "a tensor with data (not on the meta device)", "a meta tensor")
-    if x.is_nested:
-        raise _validate.fail(arg, "a regular tensor", "a nested tensor")
-    t = x.detach()
-    if t.layout != torch.strided:
-        t = t.to_dense()
-    if cpu and t.device.type != "cpu":
-        t = t.cpu()
-    return t.resolve_conj().resolve_neg()
 
 
 def bool_array(x: Any, arg: str) -> np.ndarray:

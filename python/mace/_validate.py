@@ -29,6 +29,7 @@ __all__ = [
     "int_at_least",
     "nonneg_int",
     "nonneg_real",
+    "plain_tensor",
     "positive_int",
     "positive_int_at_most",
     "positive_real",
@@ -196,9 +197,7 @@ def seed(name: str, value: Any) -> int:
 def vector(name: str, value: Any, size: int = 3) -> np.ndarray:
     """``value`` as a finite float64 array of shape ``(size,)`` (a point, a direction)."""
     if "torch" in sys.modules and isinstance(value, sys.modules["torch"].Tensor):
-        from mace._arrays import _plain_tensor
-
-        value = _plain_tensor(value, name).double().numpy()
+        value = plain_tensor(value, name).double().numpy()
     try:
         raw = np.asarray(value)
         if raw.dtype.kind not in "fiu":  # complex, bool, strings, objects: not coordinates
@@ -233,3 +232,21 @@ def cloud_count(n: Any, points: Any) -> tuple[int, int]:
     if n * points > MAX_POINTS:
         raise fail("points", f"n · points ≤ {MAX_POINTS} (n = {n})", points)
     return n, points
+
+
+def plain_tensor(x: Any, arg: str, cpu: bool = True) -> Any:
+    """A detached, dense, strided tensor (on the CPU unless ``cpu`` is False) with its
+    negative/conjugate bits resolved (what ``.numpy()`` accepts); meta and nested tensors,
+    which hold no plain data, are refused."""
+    import torch
+
+    if x.is_meta or x.device.type == "meta":
+        raise fail(arg, "a tensor with data (not on the meta device)", "a meta tensor")
+    if x.is_nested:
+        raise fail(arg, "a regular tensor", "a nested tensor")
+    t = x.detach()
+    if t.layout != torch.strided:
+        t = t.to_dense()
+    if cpu and t.device.type != "cpu":
+        t = t.cpu()
+    return t.resolve_conj().resolve_neg()

@@ -12,12 +12,7 @@ from mace.inference.subset import (
     noise_dim,
 )
 
-__all__ = [
-    "MAX_NOISE",
-    "MAX_NOISE_DIM",
-    "STALL_TOL",
-    "TARGET_ACCEPTANCE",
-    "Subset",
-    "has_noise_map",
-    "noise_dim",
-]
+# fmt: off
+__all__ = ["MAX_NOISE", "MAX_NOISE_DIM", "STALL_TOL", "TARGET_ACCEPTANCE", "Subset",
+           "has_noise_map", "noise_dim"]
+# fmt: on

@@ -4,32 +4,13 @@ from __future__ import annotations
 
 from mace.inference.arguments import resolve_arguments
 from mace.inference.history import History
-from mace.inference.protocols import (
-    MAX_SAMPLES,
-    MAX_STEPS,
-    Callback,
-    Method,
-    Model,
-    NanPolicy,
-    Task,
-)
+from mace.inference.protocols import MAX_SAMPLES, MAX_STEPS, Model, Task
 from mace.inference.result import TuneResult
 from mace.inference.runtime import warm_up
 from mace.inference.saves import FORMAT_VERSION
 from mace.inference.tune import tune
 
-__all__ = [
-    "FORMAT_VERSION",
-    "MAX_SAMPLES",
-    "MAX_STEPS",
-    "Callback",
-    "History",
-    "Method",
-    "Model",
-    "NanPolicy",
-    "Task",
-    "TuneResult",
-    "resolve_arguments",
-    "tune",
-    "warm_up",
-]
+# fmt: off
+__all__ = ["FORMAT_VERSION", "MAX_SAMPLES", "MAX_STEPS", "History", "Model", "Task", "TuneResult",
+           "resolve_arguments", "tune", "warm_up"]
+# fmt: on

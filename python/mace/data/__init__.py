@@ -13,11 +13,11 @@ from mace.data.io import (
     LargeCloudWarning,
     read_cloud,
     read_contacts,
-    read_scene,
     write_cloud,
     write_contacts,
 )
 from mace.data.shapenet import ShapeNetClouds
+from mace.tasks.scenes import read_scene
 
 #: A seed of held-out objects: training draws its clouds with ``seed`` (0) and its held-out
 #: reconstruction set with ``seed + 1_000_003``, so seeds from here on were never seen by a

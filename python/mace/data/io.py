@@ -11,8 +11,8 @@ obstacles — is read here into the arrays and objects the tasks take:
 - :func:`read_contacts` — a :class:`Contacts` observation for
   :meth:`mace.tasks.GraspTask.from_observation`, from JSON (or YAML); :func:`write_contacts`
   writes one.
-- :func:`read_scene` — a :class:`mace.tasks.Scene` for :class:`mace.tasks.ReachTask`, from
-  JSON or YAML.
+- :func:`mace.data.read_scene` (in :mod:`mace.tasks.scenes`, with the scenes; its format is
+  below) — a :class:`mace.tasks.Scene` for :class:`mace.tasks.ReachTask`, from JSON or YAML.
 
 Every problem with a file — missing, unreadable, not the format its name says, a field
 missing or of the wrong shape, NaN — raises :class:`mace.errors.ObservationError` (an
@@ -77,16 +77,14 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from mace import _files, _validate
 from mace._arrays import bool_array, float_array
+from mace._fingers import DEFAULT_FINGERS, OOD_FINGERS, finger_layout
 from mace.errors import InputError, ObservationError
-
-if TYPE_CHECKING:
-    from mace.tasks.scenes import Scene
 
 __all__ = [
     "CLOUD_SUFFIXES",
@@ -99,7 +97,6 @@ __all__ = [
     "LargeCloudWarning",
     "read_cloud",
     "read_contacts",
-    "read_scene",
     "write_cloud",
     "write_contacts",
 ]
@@ -1609,8 +1606,6 @@ class Contacts:
         Raises:
             InputError: a message starting with the argument's name (``contacts[2]: ...``).
         """
-        from mace.tasks.grasp import finger_layout
-
         d = finger_layout(fingers)
         if not isinstance(fingers, str):
             # directions already of unit length are kept bit for bit (finger_layout would
@@ -1705,8 +1700,6 @@ def read_contacts(path: str | Path) -> Contacts:
                 raise _bad(path, f"fingers[{i}]", "a direction of nonzero length", _show(v))
     else:
         raise _bad(path, "fingers", "'default', 'ood' or a list of [dx, dy, dz]", _show(fingers))
-    from mace.tasks.grasp import finger_layout
-
     nf = finger_layout(fingers).shape[0] if isinstance(fingers, str) else len(fingers)
     radius = doc.get("radius", 0.04)
     r = _number(radius, is_yaml)
@@ -1749,8 +1742,6 @@ def write_contacts(path: str | Path, contacts: Contacts) -> Path:
     the layout as ``"default"`` / ``"ood"`` when it is one of them. Floats are written in
     full (``repr``), so the file reads back to the same arrays. Returns the path.
     """
-    from mace.tasks.grasp import DEFAULT_FINGERS, OOD_FINGERS
-
     if not isinstance(contacts, Contacts):
         raise _validate.fail("contacts", "a mace.data.Contacts", type(contacts).__name__)
     path = Path(path)
@@ -1776,68 +1767,3 @@ def write_contacts(path: str | Path, contacts: Contacts) -> Path:
     rows = ",\n".join(f"    {json.dumps(v)}" for v in doc[key])
     path.write_text(f"{{\n{head},\n  {json.dumps(key)}: [\n{rows}\n  ]\n}}\n", encoding="utf-8")
     return path
-
-
-# --- scenes -----------------------------------------------------------------------------------
-
-
-def read_scene(path: str | Path) -> Scene:
-    """Read an obstacle scene (see the module doc for the format) as a :class:`mace.tasks.Scene`,
-    with the Panda placed at ``base_position`` (default
-    :data:`mace.tasks.scenes.BASE_POSITION`, where the paper's scenes put it).
-
-    Raises:
-        ObservationError: a missing or malformed file, naming the field
-            (``scene.yaml: boxes[1].size: expected 3 finite numbers, got [0.1, 0.2]``).
-    """
-    from mace.collision import Box
-    from mace.robots import Panda
-    from mace.tasks.scenes import BASE_POSITION, Scene
-
-    path = Path(path)
-    doc, is_yaml = _load_document(path)
-    _check_keys(path, doc, ("name", "target", "base_position", "boxes"))
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise _bad(path, "name", "a non-empty string", _show(name))
-    target = np.array(_numbers(path, "target", doc.get("target", _MISSING), 3, is_yaml))
-    target.setflags(write=False)
-    base = tuple(
-        _numbers(path, "base_position", doc.get("base_position", list(BASE_POSITION)), 3, is_yaml)
-    )
-    raw_boxes = doc.get("boxes", [])
-    if raw_boxes is None:
-        raw_boxes = []
-    if not isinstance(raw_boxes, list):
-        raise _bad(path, "boxes", "a list of boxes", _show(raw_boxes))
-    boxes = []
-    for i, b in enumerate(raw_boxes):
-        where = f"boxes[{i}]"
-        if not isinstance(b, dict):
-            raise _bad(path, where, "a mapping with center and size", _show(b))
-        _check_keys(path, b, ("center", "size", "quat_xyzw"), where)
-        center = _numbers(path, f"{where}.center", b.get("center", _MISSING), 3, is_yaml)
-        size = _numbers(path, f"{where}.size", b.get("size", _MISSING), 3, is_yaml)
-        if min(size) <= 0:
-            raise _bad(
-                path, f"{where}.size", "3 finite numbers > 0 (full edge lengths)", _show(b["size"])
-            )
-        quat = _numbers(
-            path, f"{where}.quat_xyzw", b.get("quat_xyzw", [0.0, 0.0, 0.0, 1.0]), 4, is_yaml
-        )
-        if math.hypot(*quat) < 1e-12:
-            raise _bad(
-                path,
-                f"{where}.quat_xyzw",
-                "a quaternion (x, y, z, w) of nonzero norm",
-                _show(b["quat_xyzw"]),
-            )
-        norm2 = math.fsum(q * q for q in quat)
-        if not 1e-200 < norm2 < 1e200:  # its squares would overflow: scaled first (Box squares)
-            top = max(abs(q) for q in quat)
-            quat = [q / top for q in quat]
-        try:
-            boxes.append(Box(center, size, quat))
-        except InputError as e:
-            raise ObservationError(f"{path}: {where}.{e}", str(path), where) from None
-    return Scene(name=name, obstacles=boxes, target=target, robot=Panda(base_position=base))

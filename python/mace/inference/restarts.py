@@ -16,7 +16,7 @@ from typing import Any
 from torch import Tensor
 
 from mace.executors import WorkerLost, get_executor
-from mace.inference import saves
+from mace.inference.model_state import model_delta, restore_model
 from mace.inference.runtime import derived_seed
 
 __all__ = [
@@ -49,7 +49,7 @@ class Delta:
 def slimmed(result: Any, prior: Any) -> Any:
     """``result`` with its tuned model replaced by a :class:`Delta` against ``prior`` (when
     the model has a ``state_dict`` that can be split)."""
-    kind, tensors, partial = saves.model_delta(result.model, prior)
+    kind, tensors, partial = model_delta(result.model, prior)
     if partial:
         result.model = Delta(kind, tensors)
     return result
@@ -59,7 +59,7 @@ def arrived(result: Any, prior: Any) -> Any:
     """A result from a unit with its tuned model rebuilt on a copy of ``prior``."""
     if isinstance(result.model, Delta):
         model = copy.deepcopy(prior)
-        saves.restore_model(model, result.model.kind, result.model.tensors, partial=True)
+        restore_model(model, result.model.kind, result.model.tensors, partial=True)
         result.model = model
     return result
 

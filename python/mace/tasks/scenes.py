@@ -46,6 +46,7 @@ import numpy as np
 
 from mace import _files, _validate
 from mace.collision import Box
+from mace.data import io as _io
 from mace.errors import InputError, ObservationError
 from mace.robots import BASE_POSITION, Panda, UrdfRobot
 
@@ -60,6 +61,7 @@ __all__ = [
     "get",
     "read",
     "read_moveit",
+    "read_scene",
     "wall",
     "window",
     "write",
@@ -938,3 +940,66 @@ def write(scene: Scene, path: str | os.PathLike[str]) -> Path:
         text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     path.write_text(text, encoding="utf-8")
     return path
+
+
+def read_scene(path: str | Path) -> Scene:
+    """Read an obstacle scene (the format in :mod:`mace.data.io`'s module doc) as a
+    :class:`mace.tasks.Scene`, with the Panda placed at ``base_position`` (default
+    :data:`mace.tasks.scenes.BASE_POSITION`, where the paper's scenes put it).
+
+    Raises:
+        ObservationError: a missing or malformed file, naming the field
+            (``scene.yaml: boxes[1].size: expected 3 finite numbers, got [0.1, 0.2]``).
+    """
+    path = Path(path)
+    doc, is_yaml = _io._load_document(path)
+    _io._check_keys(path, doc, ("name", "target", "base_position", "boxes"))
+    name = doc.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise _io._bad(path, "name", "a non-empty string", _io._show(name))
+    target = np.array(_io._numbers(path, "target", doc.get("target", _io._MISSING), 3, is_yaml))
+    target.setflags(write=False)
+    base = tuple(
+        _io._numbers(
+            path, "base_position", doc.get("base_position", list(BASE_POSITION)), 3, is_yaml
+        )
+    )
+    raw_boxes = doc.get("boxes", [])
+    if raw_boxes is None:
+        raw_boxes = []
+    if not isinstance(raw_boxes, list):
+        raise _io._bad(path, "boxes", "a list of boxes", _io._show(raw_boxes))
+    boxes = []
+    for i, b in enumerate(raw_boxes):
+        where = f"boxes[{i}]"
+        if not isinstance(b, dict):
+            raise _io._bad(path, where, "a mapping with center and size", _io._show(b))
+        _io._check_keys(path, b, ("center", "size", "quat_xyzw"), where)
+        center = _io._numbers(path, f"{where}.center", b.get("center", _io._MISSING), 3, is_yaml)
+        size = _io._numbers(path, f"{where}.size", b.get("size", _io._MISSING), 3, is_yaml)
+        if min(size) <= 0:
+            raise _io._bad(
+                path,
+                f"{where}.size",
+                "3 finite numbers > 0 (full edge lengths)",
+                _io._show(b["size"]),
+            )
+        quat = _io._numbers(
+            path, f"{where}.quat_xyzw", b.get("quat_xyzw", [0.0, 0.0, 0.0, 1.0]), 4, is_yaml
+        )
+        if math.hypot(*quat) < 1e-12:
+            raise _io._bad(
+                path,
+                f"{where}.quat_xyzw",
+                "a quaternion (x, y, z, w) of nonzero norm",
+                _io._show(b["quat_xyzw"]),
+            )
+        norm2 = math.fsum(q * q for q in quat)
+        if not 1e-200 < norm2 < 1e200:  # its squares would overflow: scaled first (Box squares)
+            top = max(abs(q) for q in quat)
+            quat = [q / top for q in quat]
+        try:
+            boxes.append(Box(center, size, quat))
+        except InputError as e:
+            raise ObservationError(f"{path}: {where}.{e}", str(path), where) from None
+    return Scene(name=name, obstacles=boxes, target=target, robot=Panda(base_position=base))
