@@ -24,12 +24,16 @@ settings.register_profile("long", max_examples=10_000, deadline=None, suppress_h
 settings.load_profile("default")
 
 RAY_TESTS = Path(__file__).resolve().parent / "on_ray"
+VIEW_TESTS = Path(__file__).resolve().parent / "on_view"
 
 
 def pytest_ignore_collect(collection_path: Path) -> bool | None:
-    """``tests/on_ray`` runs only inside the private network namespace that ``test_ray.py``
-    makes for it (``MACE_RAY_NETNS=1``), never in the default one."""
+    """``tests/on_ray`` and ``tests/on_view`` run only inside the private network namespace
+    that ``test_ray.py`` / ``test_view.py`` make for them (``MACE_RAY_NETNS=1`` /
+    ``MACE_VIEW_NETNS=1``), never in the default one."""
     if os.environ.get("MACE_RAY_NETNS") != "1" and collection_path.is_relative_to(RAY_TESTS):
+        return True
+    if os.environ.get("MACE_VIEW_NETNS") != "1" and collection_path.is_relative_to(VIEW_TESTS):
         return True
     return None
 

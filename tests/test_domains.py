@@ -198,6 +198,9 @@ def test_reach_demo_cli_writes_figures(tmp_path):
         "box_prior.png",
         "box_prior_render.png",
         "box_scores.png",
+        "view-scene.json",  # what mace view shows
+        "view.json",
+        "view.npz",
     ]
     assert cli.main([*argv, "--methods", "mace,subset", "--out", str(tmp_path / "more")]) == 0
     names = sorted(p.name for p in (tmp_path / "more").iterdir())
@@ -212,6 +215,9 @@ def test_reach_demo_cli_writes_figures(tmp_path):
         "box_prior_render.png",
         "box_scores-subset.png",
         "box_scores.png",
+        "view-scene.json",
+        "view.json",
+        "view.npz",
     ]
 
 

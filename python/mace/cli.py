@@ -1,9 +1,11 @@
-"""Command line: ``mace demo|eval|infer <domain>`` and ``mace train <prior>``.
+"""Command line: ``mace demo|eval|infer <domain>``, ``mace train <prior>`` and ``mace view DIR``.
 
 Every command is a thin wrapper over :mod:`mace.domains`: ``mace demo completion`` is
 ``mace.domains.demo("completion")``, ``mace eval grasp`` is ``mace.domains.evaluate("grasp")``,
 ``mace infer reach --observation scene.yaml`` is ``mace.domains.infer("reach", "scene.yaml")``,
-and ``mace train boxes`` runs the completion domain's trainer with the shipped settings.
+``mace train boxes`` runs the completion domain's trainer with the shipped settings, and
+``mace view DIR`` shows a demo's or an inference's folder in 3D in the browser
+(:mod:`mace.view`, ``pip install "mace[view]"``).
 """
 
 from __future__ import annotations
@@ -362,6 +364,7 @@ def _add_domain_commands(
     _common(p, steps)
     p.add_argument("--out", default=f"mace-demo/{name}", help=out_help)
     _methods_option(p, d, f"{','.join(d.methods)} (default: {','.join(d.demo_methods)})")
+    _view_option(p)
     d.add_arguments(p, "demo")
     _add_prior_option(p, d)
     p.set_defaults(func=_cmd_demo, domain=name)
@@ -439,9 +442,86 @@ def _add_domain_commands(
     )
     p.add_argument("--method", default="mace", choices=[m for m in d.all_methods() if m != "prior"])
     p.add_argument("--out", default=f"mace-infer/{name}", help=out_help)
+    _view_option(p)
     d.add_arguments(p, "infer")
     _add_prior_option(p, d)
     p.set_defaults(func=_cmd_infer, domain=name)
+
+
+def _view_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="then show OUT in 3D in the browser (mace view OUT, on 127.0.0.1:8080; pip install "
+        "'mace[view]')",
+    )
+
+
+def _add_view_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "view",
+        help="show a demo's or an inference's folder in 3D in the browser",
+        description=(
+            "Show DIR (what mace demo|infer or TuneResult.save wrote) in 3D in the browser: "
+            "the observation, the truth, each method's samples as layers with a slider and "
+            "colours by score, the reach robot with its obstacles, target and solutions, and "
+            "a panel of the scores and timing. Needs the extra: pip install 'mace[view]'. "
+            "Listens on 127.0.0.1 unless --host says otherwise; Ctrl-C stops it."
+        ),
+    )
+    p.add_argument("dir", metavar="DIR", help="the folder to show")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default %(default)s; any other prints a warning: the "
+        "page is then open to the network)",
+    )
+    p.add_argument(
+        "--port",
+        type=count_arg(0, 65535),
+        default=8080,
+        help="port (default %(default)s, the next free one if taken; 0: any free port)",
+    )
+    p.add_argument(
+        "--html",
+        default=None,
+        metavar="FILE",
+        help="write a self-contained page that replays the scene offline (no server) and exit",
+    )
+    p.set_defaults(func=_cmd_view)
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    return _show(args.dir, args.host, args.port, args.html)
+
+
+def _show(folder: str, host: str = "127.0.0.1", port: int = 8080, html: str | None = None) -> int:
+    """``mace view``: start the viewer on ``folder``; with ``html`` write the page and stop,
+    else serve until Ctrl-C."""
+    import time
+
+    t0 = time.perf_counter()
+    try:
+        from mace import view
+
+        viewer = view.open_view(folder, host=host, port=0 if html else port, warn=html is None)
+    except ImportError as e:
+        print(f"mace view: {e}", file=sys.stderr)
+        return 2
+    try:
+        if html is not None:
+            path = viewer.write_html(html)
+            print(f"mace view: wrote {path} (opens offline in a browser)", flush=True)
+            return 0
+        ready = time.perf_counter() - t0
+        print(f"mace view: {viewer.url} (scene ready in {ready:.2f} s); Ctrl-C stops", flush=True)
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            return 0
+    finally:
+        viewer.stop()
 
 
 def _add_prior_option(p: argparse.ArgumentParser, d: Any) -> None:
@@ -482,7 +562,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         d.demo(
             args.seed, args.out, steps=args.steps, methods=methods, progress=not args.no_progress
         )
-    return 0
+    return _show(args.out) if args.view else 0
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -532,7 +612,7 @@ def _cmd_infer(args: argparse.Namespace) -> int:
             out=args.out,
             progress=not args.no_progress,
         )
-    return 0
+    return _show(args.out) if args.view else 0
 
 
 class _Parser(argparse.ArgumentParser):
@@ -559,6 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
     train_sub = train.add_subparsers(dest="prior", required=True)
     for name in _TRAIN:
         _add_train(train_sub, name)
+    _add_view_command(sub)
     return parser
 
 

@@ -317,6 +317,19 @@ class Domain:
         np.save(path, arr)
         return [str(path)]
 
+    def view_arrays(self, observation: Observation, out: Path) -> dict[str, Any]:
+        """The observation's arrays for ``mace view`` (:mod:`mace.view`): the cloud, the
+        truth, the fingers, the target; a domain may also write files into ``out``."""
+        return {}
+
+    def view_samples(
+        self, samples: Any, observation: Observation, cap: bool = True
+    ) -> dict[str, Any] | None:
+        """``{"samples": (n, ...), "scores": (n,)}`` of a run's draw for ``mace view``
+        (``cap``: at most :data:`mace.view._data.MAX_VIEW_SAMPLES`), or None to leave the
+        run out."""
+        return None
+
     def baseline(
         self, method: str, observation: Observation, task: Any, seed: int, runs: Mapping[str, Run]
     ) -> Run:
@@ -726,6 +739,9 @@ class Domain:
             print(f"machine: {machine_line()}")
         files = self.figures(o, runs, folder)
         print("figures: " + ", ".join(files), flush=True)
+        from mace.view._data import write_view
+
+        write_view(self, o, runs, folder, table=table, timing=timing, schedule=sched, seed=seed)
         return {
             "observation": o,
             "table": table,

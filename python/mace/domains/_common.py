@@ -244,6 +244,14 @@ class CloudDomainMixin:
             return LatentMixtureVAE.from_prior(prior, components=self.components)
         return prior
 
+    def view_samples(self, samples: Any, observation: Any, cap: bool = True) -> dict[str, Any]:
+        from mace.view._data import MAX_VIEW_SAMPLES
+
+        points = getattr(samples, "points", samples)
+        if cap:
+            points = points[:MAX_VIEW_SAMPLES]
+        return {"samples": points, "scores": self.task(observation).score(points)}  # type: ignore[attr-defined]
+
     def population_metrics(self, population: Any, observation: Any) -> dict[str, float]:
         row = super().population_metrics(population, observation)  # type: ignore[misc]
         row["pop. diversity"] = diversity(getattr(population, "points", population)[:16])

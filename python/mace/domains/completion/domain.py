@@ -329,6 +329,19 @@ class CompletionDomain(CloudDomainMixin, Domain):
         files += self.score_figures(runs, out, f"completion, {o.name}")
         return files
 
+    def view_arrays(self, observation: Observation, out: Path) -> dict[str, Any]:
+        o = _cut(observation)
+        arrays: dict[str, Any] = {"observation": o.partial}
+        if o.truth is not None:
+            arrays["truth"] = o.truth
+        if o.plane is not None:
+            arrays["plane"] = np.array([*o.plane.normal, o.plane.offset])
+        view = getattr(o, "view", None)
+        if view is not None:
+            cam = view.camera
+            arrays["camera"] = np.array([*cam.position, *cam.quaternion])
+        return arrays
+
     def load_observation(
         self,
         path: str | Path | None,

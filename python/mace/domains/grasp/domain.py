@@ -238,6 +238,18 @@ class GraspDomain(CloudDomainMixin, Domain):
         files += self.score_figures(runs, out, f"grasp, {o.name}")
         return files
 
+    def view_arrays(self, observation: Observation, out: Path) -> dict[str, Any]:
+        o = _grasp(observation)
+        task = self.task(o)
+        arrays: dict[str, Any] = {
+            "contacts": task.contacts,
+            "directions": task.directions,
+            "touched": task.observation[1],
+        }
+        if o.truth is not None:
+            arrays["truth"] = o.truth
+        return arrays
+
     def load_observation(self, path: str | Path, **options: Any) -> Observation:
         """Finger contacts from a JSON file (:func:`mace.data.read_contacts`)."""
         c = data.read_contacts(path)

@@ -604,6 +604,32 @@ class ReachDomain(Domain):
         files += self.score_figures(runs, out, f"reach, {sc.name}", prefix=prefix)
         return files
 
+    def view_arrays(self, observation: Observation, out: Path) -> dict[str, Any]:
+        from mace.view._data import VIEW_SCENE
+
+        sc = _reach(observation).scene
+        scenes.write(sc, out / VIEW_SCENE)
+        target = (
+            sc.target if sc.orientation is None else np.concatenate([sc.target, sc.orientation])
+        )
+        return {"target": target}
+
+    def view_samples(
+        self, samples: Any, observation: Observation, cap: bool = True
+    ) -> dict[str, Any] | None:
+        from mace.view._data import MAX_VIEW_CONFIGURATIONS
+
+        q = np.asarray(torch.as_tensor(samples).detach().cpu().double())
+        if q.ndim < 2:
+            return None
+        flat = q.reshape(-1, q.shape[-1])
+        if cap:
+            flat = flat[:MAX_VIEW_CONFIGURATIONS]
+        out: dict[str, Any] = {"samples": flat, "scores": self.task(observation).score(flat)}
+        if cap and q.ndim == 3:
+            out["best"] = self.best_configurations(q, observation)
+        return out
+
     def load_observation(self, path: str | Path, **options: Any) -> Observation:
         """A scene file — mace's JSON / YAML format or a MoveIt planning scene
         (:func:`mace.tasks.scenes.read`); a file that names no robot gets the prior's."""
