@@ -33,9 +33,9 @@ LAYERS = {
     "grasp": ["fingers", "truth", "prior", "MACE", "subset", "subset population"],
     "reach": ["obstacles", "target", "robot", "MACE:", "subset population:"],
 }
-VIEWPORT = {"width": 1100, "height": 700}
+VIEWPORT = {"width": 960, "height": 600}
 #: The panel's side of the page, left out of the blank-page check.
-PANEL_X = 640
+PANEL_X = 600
 
 
 def not_blank(png: bytes) -> float:
@@ -50,7 +50,7 @@ def not_blank(png: bytes) -> float:
     return float((np.abs(flat - bg).sum(axis=1) > 30).mean())
 
 
-def wait_drawn(page: Any, timeout: float = 60.0, least: float = 0.003) -> tuple[bytes, float]:
+def wait_drawn(page: Any, timeout: float = 120.0, least: float = 0.003) -> tuple[bytes, float]:
     """Screenshots until the scene's side is not blank; the last one and the seconds."""
     t0 = time.perf_counter()
     page.wait_for_selector("canvas", timeout=timeout * 1000)
@@ -75,7 +75,14 @@ def save_shot(png: bytes, domain: str) -> None:
     assert path.stat().st_size < 300_000
 
 
-def wait_client(viewer: view.Viewer, timeout: float = 30.0) -> None:
+def new_page(browser: Any) -> Any:
+    """A page of :data:`VIEWPORT`; software WebGL on a busy machine is slow: long timeouts."""
+    page = browser.new_page(viewport=VIEWPORT)
+    page.set_default_timeout(120_000)
+    return page
+
+
+def wait_client(viewer: view.Viewer, timeout: float = 180.0) -> None:
     t0 = time.perf_counter()
     while not viewer.server.get_clients():
         assert time.perf_counter() - t0 < timeout, "the page never connected"
@@ -97,7 +104,7 @@ def test_scene_is_served_and_drawn(browser, folders, measured, domain):
         for want in LAYERS[domain]:
             assert any(x.startswith(want) for x in layers), f"{domain}: no layer {want!r}"
         assert "mean score" in viewer.panel_text or "score" in viewer.panel_text
-        page = browser.new_page(viewport=VIEWPORT)
+        page = new_page(browser)
         try:
             t1 = time.perf_counter()
             page.goto(viewer.url)
@@ -106,8 +113,12 @@ def test_scene_is_served_and_drawn(browser, folders, measured, domain):
             frac = not_blank(png)
             assert frac >= 0.003, f"{domain}: the page stayed blank ({frac:.4f} drawn)"
             save_shot(png, domain)
-            measured[domain] = {"viewer ready s": ready, "page drawn s": time.perf_counter() - t1,
-                                "drawn fraction": frac}  # fmt: skip
+            measured[domain] = {
+                "viewer ready s": ready,
+                "viewer ready CPU s": viewer.ready_cpu_s,
+                "page drawn s": time.perf_counter() - t1,
+                "drawn fraction": frac,
+            }
         finally:
             page.close()
     finally:
@@ -133,7 +144,7 @@ def test_cli_opens_the_folder(browser, folders, measured):
         ready = time.perf_counter() - t0
         m = re.search(r"(http://\S+) \(scene ready in ([0-9.]+) s\)", line)
         assert m, line
-        page = browser.new_page(viewport=VIEWPORT)
+        page = new_page(browser)
         try:
             page.goto(m.group(1))
             png, _ = wait_drawn(page)
@@ -155,7 +166,7 @@ def test_frame_time_of_64_samples_of_2048_points(browser, folders, measured):
         h = viewer.server.scene._handle_from_node_name["/m_mace/all"]
         h.visible = True  # every MACE sample: 131,072 points
         assert len(h.points) == 64 * 2048
-        page = browser.new_page(viewport=VIEWPORT)
+        page = new_page(browser)
         try:
             page.goto(viewer.url)
             wait_client(viewer)
@@ -197,7 +208,7 @@ def test_html_page_replays_offline(browser, folders, tmp_path, measured):
         viewer.stop()  # no server while the page is open
     text = html.read_text()
     assert "__VISER_EMBED_DATA__" in text and "<script" in text
-    page = browser.new_page(viewport=VIEWPORT)
+    page = new_page(browser)
     try:
         page.goto(html.as_uri())
         png, took = wait_drawn(page)

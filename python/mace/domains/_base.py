@@ -742,6 +742,7 @@ class Domain:
         from mace.view._data import write_view
 
         write_view(self, o, runs, folder, table=table, timing=timing, schedule=sched, seed=seed)
+        print(f"in 3D: mace view {folder}  (pip install 'mace[view]')", flush=True)
         return {
             "observation": o,
             "table": table,

@@ -92,11 +92,12 @@ class Viewer:
         data: the folder's checked content.
         server: the ``viser.ViserServer``.
         url: where a browser opens it.
-        ready_s: seconds from the call to the scene being built.
+        ready_s: seconds from the call to the scene being built (``ready_cpu_s``: the
+            process's CPU seconds in that time).
     """
 
     def __init__(self, data: ViewData, host: str = "127.0.0.1", port: int = 8080) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         viser = _viser()
         self.data = data
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -106,6 +107,7 @@ class Viewer:
         self._layers: dict[str, list[str]] = {}
         self._build()
         self.ready_s = time.perf_counter() - t0
+        self.ready_cpu_s = time.process_time() - c0
         shown = "localhost" if host in ("0.0.0.0", "::") else host
         self.url = f"http://{shown}:{self.server.get_port()}"
 
