@@ -16,7 +16,9 @@ from mace.errors import InputError
 from mace.scoring import chamfer_k, knn
 
 __all__ = [
+    "CLUSTER_RADIUS",
     "chamfer_to_truth",
+    "cluster_leaders",
     "completion_metrics",
     "diversity",
     "energy_distance",
@@ -51,6 +53,25 @@ def chamfer_to_truth(clouds: Any, truth: Any) -> torch.Tensor:
     """Symmetric Chamfer distance (k = 1, squared distances summed over the points) of each
     cloud ``(n, N, 3)`` to the ground-truth cloud ``(M, 3)``: ``(n,)``."""
     return torch.as_tensor(chamfer_k(_points(clouds), _points(truth), k=1))
+
+
+#: The joint-space radius (rad, Euclidean over the joints) of :func:`cluster_leaders`' default.
+CLUSTER_RADIUS = 0.5
+
+
+def cluster_leaders(q: Any, radius: float = CLUSTER_RADIUS) -> list[int]:
+    """Greedy leader clustering of the configurations ``q`` ``(n, dof)``, in their order: the
+    first one not yet covered leads a cluster that covers every configuration within
+    ``radius`` of it; repeat. Returns the leaders' indices (one vectorised pass per
+    cluster)."""
+    x = torch.as_tensor(np.asarray(q, dtype=np.float64)).reshape(len(q), -1)
+    left = torch.ones(len(x), dtype=torch.bool)
+    leaders = []
+    while bool(left.any()):
+        i = int(torch.nonzero(left)[0])
+        leaders.append(i)
+        left &= (x - x[i]).norm(dim=1) > radius
+    return leaders
 
 
 def completion_metrics(

@@ -485,10 +485,11 @@ def _plain_colours(scene: Any) -> None:
 
 
 def joint_clusters(q: np.ndarray, radius: float | None = None) -> tuple[np.ndarray, list[int]]:
-    """Greedy leader clustering in joint space, as :func:`mace.domains.reach.domain.clusters`
-    counts (radius :data:`~mace.domains.reach.domain.CLUSTER_RADIUS`): each configuration's
+    """Greedy leader clustering in joint space, as :func:`mace.metrics.cluster_leaders`
+    counts (radius :data:`~mace.metrics.CLUSTER_RADIUS`): each configuration's
     cluster and the leaders' indices."""
-    from mace.domains.reach.domain import CLUSTER_RADIUS, _cluster_leaders
+    from mace.metrics import CLUSTER_RADIUS
+    from mace.metrics import cluster_leaders as _cluster_leaders
 
     r = CLUSTER_RADIUS if radius is None else radius
     leaders = _cluster_leaders(q, r) if len(q) else []

@@ -364,12 +364,13 @@ def _load_result(root: Path) -> ViewData:
     import torch
 
     from mace import _saves
+    from mace.inference import saves as _result_saves
 
-    meta = _saves._read_meta(root)
+    meta = _result_saves._read_meta(root)
     state_file = root / _saves.STATE_FILE
     blob = _saves.read_bytes(state_file, MAX_STATE_BYTES)
     _saves.verify_files(root, meta["files"], {_saves.STATE_FILE: blob})
-    state = _saves._read_state(blob, state_file)
+    state = _result_saves._read_state(blob, state_file)
     arrays: dict[str, np.ndarray] = {}
     notes = ["a TuneResult folder: the observation is unknown (no view.json)"]
     method = str(meta.get("method", "mace"))

@@ -53,7 +53,7 @@ import numpy as np
 import torch
 
 from mace import _validate as v
-from mace import baselines, plots, priors
+from mace import baselines, metrics, plots, priors
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import count_arg, observation_seed, real_arg
 from mace.schedule import Schedule
@@ -85,8 +85,9 @@ SCHEDULES: dict[str, Schedule] = {
     ),
 }
 #: Joint-space radius (rad, Euclidean over the 7 joints) of the clusters counted in a
-#: subset-simulation population (greedy leader clustering, in score order).
-CLUSTER_RADIUS = 0.5
+#: subset-simulation population (greedy leader clustering, in score order;
+#: :func:`mace.metrics.cluster_leaders`).
+CLUSTER_RADIUS = metrics.CLUSTER_RADIUS
 #: The paper's scenes, by the name the CLI, :mod:`mace.tasks.scenes` and ``Scene.name`` use.
 SCENES = ("wall", "window", "box")
 #: The file suffixes of scene files (:func:`mace.tasks.scenes.read`).
@@ -669,15 +670,7 @@ def clusters(q: Any, radius: float = CLUSTER_RADIUS) -> int:
     return len(_cluster_leaders(q, radius))
 
 
-def _cluster_leaders(q: Any, radius: float = CLUSTER_RADIUS) -> list[int]:
-    x = torch.as_tensor(np.asarray(q, dtype=np.float64)).reshape(len(q), -1)
-    left = torch.ones(len(x), dtype=torch.bool)
-    leaders = []
-    while bool(left.any()):
-        i = int(torch.nonzero(left)[0])
-        leaders.append(i)
-        left &= (x - x[i]).norm(dim=1) > radius
-    return leaders
+_cluster_leaders = metrics.cluster_leaders
 
 
 def _is_scene_file(text: Any) -> bool:
