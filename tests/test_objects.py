@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _shape_runs import TINY
 
 import mace
 from mace import domains
@@ -24,16 +25,6 @@ from mace.tasks import ViewTask
 
 pybullet_data = pytest.importorskip("pybullet_data")
 RANDOM_URDFS = Path(pybullet_data.getDataPath()) / "random_urdfs"
-
-TINY = {
-    "points": 128,
-    "latent_dim": 8,
-    "batch_size": 8,
-    "encoder_points": 32,
-    "threads": 1,
-    "log_every": 0,
-    "model": {"encoder_channels": [16, 32], "encoder_hidden": 32, "decoder_channels": [32, 64]},
-}
 
 
 @pytest.fixture(scope="module")

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _shape_runs import TINY
 
 import mace
 from mace import cli
@@ -25,20 +26,6 @@ from mace.shape_training import ShapesConfig, train_shapes
 pybullet_data = pytest.importorskip("pybullet_data")
 RANDOM_URDFS = Path(pybullet_data.getDataPath()) / "random_urdfs"
 
-#: A tiny model and run (seconds).
-TINY = {
-    "points": 128,
-    "latent_dim": 8,
-    "batch_size": 8,
-    "encoder_points": 32,
-    "threads": 1,
-    "log_every": 0,
-    "model": {
-        "encoder_channels": [16, 32],
-        "encoder_hidden": 32,
-        "decoder_channels": [32, 64],
-    },
-}
 TINY_ARGS = ["--points", "128", "--latent-dim", "8", "--batch-size", "8",
              "--encoder-points", "32", "--threads", "1", "--no-progress"]  # fmt: skip
 
