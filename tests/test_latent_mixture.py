@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import Any
 
 import pytest
 import torch
@@ -332,6 +333,60 @@ def test_subset_simulation_initializes_and_fits_the_mixture(vae: PointCloudVAE) 
     # measured: 0.02 of the prior's samples above the level, 0.65 of the fitted mixture's
     # (0.56 of a LatentPriorVAE fitted the same way)
     assert float((after >= level).float().mean()) > 0.2
+
+
+def test_the_subset_model_keeps_to_its_event(vae: PointCloudVAE, tmp_path) -> None:
+    """The check after the fit: the fitted mixture spills out of the event; narrowed, ≥ 95%
+    of a check draw and ≥ 90% of a fresh one score at or above the level."""
+    task = _MeanHeight()
+    model = LatentMixtureVAE(vae, components=4)
+    with torch.no_grad():
+        start = task.score(model.sample(2000, generator=torch.Generator().manual_seed(0)))
+    level = float(start.quantile(0.98))
+    kw = dict(level=level, steps=100, samples=300, batch=64, resample_every=10, quantile=0.1,
+              lr=1e-2, seed=0, progress=False)  # fmt: skip
+    result = mace.tune(model, task, method="subset", **kw)
+    check = result.model_check
+    assert check is not None and check["narrowed"] and check["level"] == result.levels[-1]
+    assert check["fitted_acceptance"] < 0.95 <= check["acceptance"], check
+    assert 0 < check["spread"] < 1 and check["simulations"] == 300 * len(check["rounds"])
+    assert check["rounds"][0] == [1.0, check["fitted_acceptance"]]
+    assert "samples at the level" in result.summary()
+    with torch.no_grad():
+        after = task.score(result.model.sample(2000, generator=torch.Generator().manual_seed(1)))
+    assert float((after >= level).float().mean()) >= 0.9
+    # acceptance=0: the check reports and narrows nothing, the model is the plain fit
+    plain = mace.tune(model, task, method="subset", acceptance=0.0, **kw)
+    assert plain.model_check["spread"] == 1.0 and len(plain.model_check["rounds"]) == 1
+    wide = result.model.log_sigmas - math.log(check["spread"])
+    torch.testing.assert_close(plain.model.log_sigmas, wide)
+    assert mace.tune(model, task, method="subset", check_samples=0, **kw).model_check is None
+    result.save(tmp_path / "run")
+    loaded = mace.TuneResult.load(tmp_path / "run", LatentMixtureVAE(tiny_vae(), components=4))
+    assert loaded.model_check == check
+    torch.testing.assert_close(loaded.model.log_sigmas, result.model.log_sigmas)
+
+
+@pytest.mark.parametrize(
+    ("name", "value"), [("acceptance", 1.5), ("acceptance", float("nan")), ("check_samples", -1)]
+)
+def test_subset_check_arguments_are_checked(vae: PointCloudVAE, name: str, value: Any) -> None:
+    with pytest.raises(mace.InputError, match=name):
+        mace.tune(LatentMixtureVAE(vae, components=2), _MeanHeight(), method="subset",
+                  level=0.5, progress=False, **{name: value})  # fmt: skip
+
+
+def test_scale_spread_narrows_about_the_means(vae: PointCloudVAE) -> None:
+    mix = LatentMixtureVAE(vae, components=2)
+    before = mix.sigmas.clone()
+    assert mix.scale_spread_(0.5) is mix
+    torch.testing.assert_close(mix.sigmas, before * 0.5)
+    prior = LatentPriorVAE(vae)
+    prior.scale_spread_(0.25)
+    torch.testing.assert_close(prior.sigma, torch.full((D,), 0.25 * prior.initial_sigma))
+    for bad in (0.0, -1.0, float("inf")):
+        with pytest.raises(mace.InputError, match="factor"):
+            mix.scale_spread_(bad)
 
 
 # ------------------------------------------------------------------------------ the flow

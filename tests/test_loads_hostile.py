@@ -475,7 +475,9 @@ def test_meta_fields_of_the_wrong_type(
 def test_subset_meta_fields_of_the_wrong_type(saves: dict[str, Path], tmp_path: Path) -> None:
     for i, (key, value) in enumerate(
         [("levels", "high"), ("levels", [None]), ("reached", "yes"), ("message", 3),
-         ("simulations", 1.5), ("probability", "p"), ("population_kind", 3)]
+         ("simulations", 1.5), ("probability", "p"), ("population_kind", 3),
+         ("model_check", 3), ("model_check", {"spread": "x"}),
+         ("model_check", {"rounds": [[1.0, "x"]]}), ("model_check", {"rounds": [[1.0]]})]
     ):  # fmt: skip
         d = craft(copy_of(saves, tmp_path / f"m{i}", "subset"), meta=setter(key, value, "subset"))
         refused(lambda d=d: load(d), "result.json", f"subset.{key}")

@@ -339,3 +339,26 @@ def test_metric_units_of_a_prior(urdf_run: tuple[Path, Path]) -> None:
         folder.to_prior_units(np.full((4, 3), np.nan), conv)
     with pytest.raises(mace.InputError, match="unit"):
         folder.to_prior_units(cloud, conv, unit="inch")
+
+
+def test_init_warm_starts_from_a_prior_file(urdf_run: tuple[Path, Path], tmp_path: Path) -> None:
+    """``init``: the run starts from the weights of a prior file (how the shipped objects prior
+    was trained on from its first export); another architecture is refused, naming it."""
+    data, out = urdf_run
+    lines: list[str] = []
+    source = out / "shapes.pt"
+    config = ShapesConfig(data=str(data), iterations=1, lr=1e-12, init=str(source), **TINY)
+    result = train_shapes(config, tmp_path / "warm", progress=False, log=lines.append)
+    assert f"weights initialised from {source}" in lines
+    warm = mace.priors.load(tmp_path / "warm" / "shapes.pt").vae.state_dict()
+    before = mace.priors.load(source).vae.state_dict()
+    for k, v in before.items():  # one step at lr 1e-12: the source's weights, as exported
+        torch.testing.assert_close(warm[k], v, atol=0.02 * float(v.abs().max()) + 1e-6, rtol=0)
+    assert len(result.history) == 1
+    other = dict(TINY, latent_dim=4)
+    with pytest.raises(mace.InputError, match="init: .* another architecture"):
+        train_shapes(ShapesConfig(data=str(data), iterations=1, init=str(source), **other),
+                     tmp_path / "other", progress=False, log=lambda s: None)  # fmt: skip
+    missing = ShapesConfig(data=str(data), iterations=1, init=str(tmp_path / "none.pt"), **TINY)
+    with pytest.raises(mace.InputError, match="init"):
+        train_shapes(missing, tmp_path / "none", progress=False, log=lambda s: None)

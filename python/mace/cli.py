@@ -157,7 +157,13 @@ def _add_train(sub: argparse._SubParsersAction, name: str) -> None:
                 kw.update(required=True, metavar="DIR")
         else:
             continue
-        what = "the folder, searched recursively (required)" if value == "" else f"default {value}"
+        if f.name == "init":
+            kw["metavar"] = "PRIOR"
+            what = "start from this prior file's weights (a warm start; default: random)"
+        elif value == "":
+            what = "the folder, searched recursively (required)"
+        else:
+            what = f"default {value}"
         p.add_argument(_flag(f.name), default=None, help=f"{what}{extra}", **kw)
     if name == "ik":
         _add_robot_options(p)

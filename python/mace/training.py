@@ -45,6 +45,7 @@ from tqdm.auto import tqdm
 from mace import _validate
 from mace._trainloop import RunState, finish, prepare_run, run_loop
 from mace.data import airplanes, boxes
+from mace.errors import InputError
 from mace.models.cvae import ContactCVAE, CVAELoss
 from mace.models.vae import PointCloudVAE, VAELoss, chamfer_distance
 
@@ -108,6 +109,10 @@ class TrainConfig:
             runs collapsed onto the prior within 100 steps (KL 0.1–1 nats, reconstruction
             stuck at the mean airplane's Chamfer of 14.0, the encoder's pooled features
             constant across airplanes: their std 3.5e-4, half its ReLUs dead).
+        init: a prior file (``mace.priors.load``) whose weights start the run instead of a
+            random initialisation: a warm start, e.g. to train a shipped prior further. Its
+            architecture must be the run's; Adam starts afresh. ``""``: none. A ``resume``
+            reads the checkpoint's weights instead.
     """
 
     dataset: str = "boxes"
@@ -132,6 +137,7 @@ class TrainConfig:
     fingers: str = "default"
     radius: float = 0.04
     kl_warmup: int = 0
+    init: str = ""
 
     def validate(self) -> None:
         """Raise :class:`~mace.InputError` on a setting that cannot work."""
@@ -154,6 +160,8 @@ class TrainConfig:
         _validate.seed("seed", self.seed)
         if self.threads is not None:
             _validate.positive_int("threads", self.threads)
+        if not isinstance(self.init, (str, Path)):
+            raise _validate.fail("init", "a prior file's path or ''", self.init)
 
 
 @dataclass
@@ -255,6 +263,33 @@ def heldout_chamfer_cvae(
     return float(torch.cat(parts).mean())
 
 
+def _warm_start(model: torch.nn.Module, path: str, say: Callable[[str], None]) -> None:
+    """Copy the weights of the prior file ``path`` into ``model`` (``TrainConfig.init``)."""
+    from mace import priors
+
+    if not Path(path).is_file():
+        raise _validate.fail("init", "a prior file (mace.priors.load)", path)
+    source = priors.load(path)
+    source = getattr(source, "vae", source)  # a point-cloud prior loads wrapped (MACE-VAE)
+    if type(source) is not type(model):
+        raise InputError(
+            f"init: {path} holds a {type(source).__name__}, this run trains a "
+            f"{type(model).__name__}"
+        )
+    mine, theirs = model.state_dict(), source.state_dict()
+    diff = sorted(
+        k for k in mine.keys() | theirs.keys()
+        if k not in mine or k not in theirs or mine[k].shape != theirs[k].shape
+    )  # fmt: skip
+    if diff:
+        raise InputError(
+            f"init: {path} has another architecture than this run (first differences: "
+            f"{diff[:3]}); use the settings it was trained with"
+        )
+    model.load_state_dict({k: v.to(mine[k].dtype) for k, v in theirs.items()})
+    say(f"weights initialised from {path}")
+
+
 def train_vae(
     config: TrainConfig | None = None,
     out_dir: str | Path | None = None,
@@ -327,6 +362,8 @@ def train_vae(
             sigma_z=config.sigma_z,
             **config.model,
         )
+    if config.init:
+        _warm_start(model, config.init, say)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
     run = RunState(ckpt_path, model, opt, gen, dataclasses.asdict(config))

@@ -34,6 +34,8 @@ DEFAULTS: dict[str, Any] = {
     "p0": 0.1,
     "moves": 5,
     "simulations": None,
+    "acceptance": 0.95,
+    "check_samples": None,
     "restarts": 1,
 }
 #: The integer run lengths, in the order :func:`resolve_arguments` checks them.

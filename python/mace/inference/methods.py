@@ -14,7 +14,9 @@ subset   level                                    samples 1000, p0 0.1, moves 5,
                                                   simulations (see below); the fit that
                                                   follows: steps 500, quantile 0.5,
                                                   batch = samples // 2, lr 1e-3
-                                                  (resample_every 1, unused)
+                                                  (resample_every 1, unused); the check
+                                                  of the fit: acceptance 0.95,
+                                                  check_samples = samples
 ======== ======================================== ==========================================
 
 Subset simulation's budget, ``simulations``, defaults to the MACE schedule's,
@@ -42,6 +44,7 @@ from mace.inference.best import BestBuffer
 from mace.inference.cem import CemLoop
 from mace.inference.diagnostics import Diagnostics
 from mace.inference.history import History
+from mace.inference.protocols import MAX_SAMPLES
 from mace.inference.subset import Subset
 
 __all__ = ["METHODS", "SUBSET_SIMULATIONS", "MethodSpec", "Runner", "Setup"]
@@ -134,7 +137,8 @@ def _subset(s: Setup, a: dict[str, Any]) -> Subset:
         simulations=a["simulations"], steps=a["steps"],
         fit_batch=elites(a["quantile"], a["batch"]), lr=a["lr"], seed=a["seed"],
         progress=bool(a["progress"]), callback=a["callback"], nan_policy=a["nan_policy"],
-        update_threads=a["update_threads"],
+        update_threads=a["update_threads"], acceptance=a["acceptance"],
+        check_samples=a["check_samples"],
     )  # fmt: skip
 
 
@@ -143,6 +147,11 @@ def _complete_subset(a: dict[str, Any], given: dict[str, Any]) -> None:
         raise _validate.fail("level", "a level in [0, 1] for method='subset'", a["level"])
     a["p0"] = _validate.real_in("p0", a["p0"], 0.0, 1.0, lo_open=True, hi_open=True)
     a["moves"] = _validate.positive_int("moves", a["moves"])
+    a["acceptance"] = _validate.real_in("acceptance", a["acceptance"], 0.0, 1.0)
+    check = a["samples"] if a["check_samples"] is None else a["check_samples"]
+    a["check_samples"] = _validate.bounded_int(
+        "check_samples", check, 0, MAX_SAMPLES, f"an integer in [0, {MAX_SAMPLES}]"
+    )
     samples, simulations = a["samples"], a["simulations"]
     if simulations is None:
         if given["steps"] is not None and given["resample_every"] is not None:
@@ -166,7 +175,7 @@ METHODS: dict[str, MethodSpec] = {
         "subset",
         _subset,
         {"samples": 1000, "steps": 500, "resample_every": 1, "quantile": 0.5, "lr": 1e-3},
-        config=("p0", "moves", "simulations"),
+        config=("p0", "moves", "simulations", "acceptance", "check_samples"),
         complete=_complete_subset,
     ),
 }

@@ -34,6 +34,7 @@ class SubsetOutcome:
     message: str
     simulations: int
     probability: float
+    model_check: dict[str, Any] | None = None
 
 
 class TuneResult:
@@ -83,6 +84,14 @@ class TuneResult:
         #: ``method="subset"``: simulations spent; the estimate of P(S ≥ final level).
         self.simulations: int | None = sub.get("simulations")
         self.probability: float | None = sub.get("probability")
+        #: ``method="subset"``: the check of the fitted model against the task
+        #: (:meth:`mace.inference.subset.Subset.check`): ``fitted_acceptance`` (the
+        #: fraction of a draw of the fit at or above ``level``), ``acceptance`` (the same
+        #: for ``model``, after narrowing), ``spread`` (the factor its standard deviations
+        #: were narrowed by; 1: none), ``target``, ``samples``, ``simulations`` (apart
+        #: from :attr:`simulations`), ``rounds`` (``[spread, acceptance]`` per round) and
+        #: ``narrowed`` (whether the model can narrow itself). None when it did not run.
+        self.model_check: dict[str, Any] | None = sub.get("model_check")
         #: with ``restarts > 1``: every run's seed, final working level, time and whether it
         #: was kept.
         self.restarts: list[dict[str, Any]] = []
@@ -146,6 +155,13 @@ class TuneResult:
             n = 0 if self.population is None else len(self.population[1])
             lines.append(f"  population: {n} samples, {self.simulations} simulations")
             lines.append(f"  {self.message}")
+            c = self.model_check
+            if c:
+                lines.append(
+                    f"  model: {c['acceptance']:.0%} of {c['samples']} samples at the level "
+                    f"(the fit: {c['fitted_acceptance']:.0%}; spread × {c['spread']:.3g}, "
+                    f"{c['simulations']} check simulations)"
+                )
         return "\n".join(lines)
 
     #: The panels of :meth:`plot`, in order.

@@ -324,6 +324,7 @@ def save_result(result: Any, path: str | os.PathLike[str], base: Any = None) -> 
             "simulations": result.simulations,
             "probability": result.probability,
             "population_kind": pop_kind,
+            "model_check": result.model_check,
         }
 
     def write(tmp: Path) -> None:
@@ -395,6 +396,7 @@ _SUBSET_TYPES: dict[str, tuple[type, ...]] = {
     "simulations": (int, type(None)),
     "probability": (int, float, type(None)),
     "population_kind": (str, type(None)),
+    "model_check": (dict, type(None)),
 }
 #: The methods a saved run may name (:data:`mace.inference.protocols.Method`).
 _METHODS = ("mace", "is", "best", "subset")
@@ -444,6 +446,22 @@ def _check_meta(meta: dict[str, Any], file: Path) -> None:
                 raise bad(f"subset.{key}", _names(types), sub[key])
         if not all(_fits(x, (int, float)) for x in sub.get("levels", [])):
             raise bad("subset.levels", "a list of numbers", sub["levels"])
+        check = sub.get("model_check")
+        if check is not None:
+            for key, x in check.items():
+                if key == "rounds":
+                    ok = isinstance(x, list) and all(
+                        isinstance(r, list)
+                        and len(r) == 2
+                        and all(_fits(y, (int, float)) for y in r)
+                        for r in x
+                    )
+                else:
+                    ok = _fits(x, (int, float, bool))
+                if not ok:
+                    raise bad(
+                        f"subset.model_check.{key}", "numbers ([spread, acceptance] rounds)", x
+                    )
 
 
 def _read_meta(root: Path) -> dict[str, Any]:
@@ -567,6 +585,7 @@ def load_result(cls: type, path: str | os.PathLike[str], model: Any) -> Any:
     if method == "subset" and isinstance(sub, dict):
         subset = {k: sub.get(k) for k in ("levels", "reached", "message", "simulations",
                                           "probability")}  # fmt: skip
+        subset["model_check"] = sub.get("model_check")  # checked by _check_meta
         pop_kind = _samples_kind(
             sub.get("population_kind"), None, "population", state, state_file, meta_file,
             "subset.population_kind",

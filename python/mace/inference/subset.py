@@ -30,6 +30,20 @@ same Adam steps MACE makes on its elites: ``steps`` steps of −mean log p(x) on
 of ⌊quantile · batch⌋ population members (at least 1), at the schedule's learning rate. A
 model with an ``initialize_from_(samples)`` method is initialised from the population first
 (the Gaussians: their maximum-likelihood moments; a latent mixture: k-means).
+
+Last, the fit is checked against the task (:meth:`Subset.check`): a draw of
+``check_samples`` from the fitted model (one fixed noise, so that every round sees the same
+numbers) is scored, and the fraction at or above the final level is its *acceptance*. A
+density fitted to a population that fills a thin event spills out of it (a latent mixture
+fitted to a completion population put 26–59% of its samples at the level, the population
+100%); so while the acceptance is below ``acceptance`` (default 0.95) and the model can
+narrow itself (``scale_spread_(factor)``: every standard deviation about its means times
+``factor``, :class:`~mace.models.LatentMixtureVAE` and :class:`~mace.models.LatentPriorVAE`
+can), the spread is halved until the check passes (at most :data:`CHECK_HALVINGS` times),
+then bisected twice (in log) between the last failing and the first passing spread. The
+model keeps the widest spread that passed; ``result.model_check`` reports the fitted
+model's acceptance, the final one, the spread and the simulations the check cost (counted
+apart from ``simulations``, the climb's).
 """
 
 from __future__ import annotations
@@ -62,6 +76,7 @@ from mace.inference.result import SubsetOutcome
 from mace.inference.runtime import adam, derived_seed, index_stream, seeded, torch_threads
 
 __all__ = [
+    "CHECK_HALVINGS",
     "MAX_NOISE",
     "MAX_NOISE_DIM",
     "STALL_TOL",
@@ -70,6 +85,10 @@ __all__ = [
     "has_noise_map",
 ]
 
+#: The most halvings of the fitted model's spread that the check tries.
+CHECK_HALVINGS = 6
+#: Bisections (in log) after the halvings, between the last failing and first passing spread.
+CHECK_BISECTIONS = 2
 #: pCN acceptance rate that β is adapted towards.
 TARGET_ACCEPTANCE = 0.3
 #: A level that rises by less than this, twice in a row, has stalled.
@@ -130,6 +149,8 @@ class Subset:
         nan_policy: str,
         update_threads: int | None,
         beta: float = 0.5,
+        acceptance: float = 0.95,
+        check_samples: int | None = None,
     ) -> None:
         if (
             not callable(getattr(model, "sample_from_noise", None))
@@ -150,6 +171,10 @@ class Subset:
         self.seed, self.progress, self.callback = seed, progress, callback
         self.nan_policy, self.update_threads = nan_policy, update_threads
         self.beta = beta
+        self.acceptance = acceptance
+        self.check_samples = samples if check_samples is None else check_samples
+        #: the check of the fit (:meth:`check`), None until it ran
+        self.model_check: dict[str, Any] | None = None
         self.best = BestBuffer(samples)
         self.rows: list[dict[str, float]] = []
         self.levels: list[float] = []
@@ -371,17 +396,86 @@ class Subset:
                         self.stopped_early = True
                         return
 
+    def check(self, bar: Any) -> None:
+        """Score a draw of the fitted model against the final level; narrow the model's
+        spread until its acceptance reaches ``acceptance`` (see the module doc)."""
+        if not self.levels or self.check_samples == 0:
+            return
+        level, m = self.levels[-1], self.check_samples
+        gen = torch.Generator().manual_seed(derived_seed(self.seed, 9))
+        eps = torch.randn(m, self.noise_dim, generator=gen)
+        scale = getattr(self.model, "scale_spread_", None)
+        rounds: list[list[float]] = []
+        spread = 1.0
+
+        def accepted(t: float) -> float:
+            nonlocal spread
+            if self.guard["sigint"]:
+                raise KeyboardInterrupt
+            if t != spread:
+                scale(t / spread)
+                spread = t
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                x = self.model.sample_from_noise(eps)
+                t1 = time.perf_counter()
+                raw = self.task.score(x)
+            self.t["sample"] += t1 - t0
+            self.t["score"] += time.perf_counter() - t1
+            scores, _ = as_scores(raw, m, len(self.rows), self.nan_policy)
+            rate = float((scores >= level).double().mean())
+            rounds.append([t, rate])
+            bar.update(1)
+            return rate
+
+        fitted = rate = accepted(1.0)
+        keep = 1.0
+        if rate < self.acceptance and callable(scale):
+            fail, keep = 1.0, math.nan
+            for _ in range(CHECK_HALVINGS):
+                t = fail / 2
+                if accepted(t) >= self.acceptance:
+                    keep = t
+                    break
+                fail = t
+            if math.isnan(keep):  # nothing passed: the narrowest tried
+                keep = fail
+            else:
+                for _ in range(CHECK_BISECTIONS):
+                    t = math.sqrt(keep * fail)
+                    if accepted(t) >= self.acceptance:
+                        keep = t
+                    else:
+                        fail = t
+            rate = next(r for t, r in reversed(rounds) if t == keep)
+            if spread != keep:
+                scale(keep / spread)
+                spread = keep
+        self.model_check = {
+            "level": level,
+            "target": self.acceptance,
+            "fitted_acceptance": fitted,
+            "acceptance": rate,
+            "spread": spread,
+            "samples": m,
+            "simulations": m * len(rounds),
+            "rounds": rounds,
+            "narrowed": callable(scale),
+        }
+
     def run(self) -> None:
         from tqdm.auto import tqdm
 
         self._t0 = time.perf_counter()
-        total = self.budget // self.n + self.steps
+        total = self.budget // self.n + self.steps + 1
         bar = tqdm(total=total, desc="mace[subset]", disable=not self.progress, dynamic_ncols=True)
         try:
             with seeded(self.seed, self.device):
                 self.climb(bar)
                 if not self.stopped_early:
                     self.fit(bar)
+                if not self.stopped_early:
+                    self.check(bar)
         except KeyboardInterrupt:
             self.interrupted = True
         finally:
@@ -414,4 +508,5 @@ class Subset:
             message=self.message,
             simulations=self.sims,
             probability=math.exp(self.log_p),
+            model_check=self.model_check,
         )

@@ -50,6 +50,8 @@ def tune(
     p0: float = 0.1,
     moves: int = 5,
     simulations: int | None = None,
+    acceptance: float = 0.95,
+    check_samples: int | None = None,
     restarts: int = 1,
     executor: Any = None,
 ) -> TuneResult:
@@ -96,7 +98,10 @@ def tune(
     ⌊quantile · batch⌋ population members. Subset simulation needs only ``level``:
     ``tune(model, task, method="subset", level=0.7)`` runs a population of 1000 and fits
     with ``steps=500``, ``quantile=0.5``, ``batch=samples // 2``, ``lr=1e-3``
-    (:mod:`mace.inference.methods` lists every method's defaults).
+    (:mod:`mace.inference.methods` lists every method's defaults). The fit is then checked
+    against the task: while fewer than ``acceptance`` of a draw of ``check_samples`` score at
+    or above the final level, a model that can (``scale_spread_``, the latent priors) narrows
+    its spread; ``result.model_check`` reports it.
 
     Args:
         model: a :class:`Model`; never modified (a deep copy is tuned).
@@ -134,6 +139,10 @@ def tune(
         moves: ``"subset"``: pCN moves per level (each one batch of ``samples``
             simulations; twice as many at the final level), ≥ 1.
         simulations: ``"subset"``: the simulation budget (default: the MACE schedule's).
+        acceptance: ``"subset"``: the fraction of the fitted model's samples that must score
+            at or above the final level, in [0, 1] (default 0.95; 0: the check only reports).
+        check_samples: ``"subset"``: the draw that checks the fit, per round (default
+            ``samples``; 0: no check). Its simulations are counted apart.
         restarts: run the tuning this many times, independently (the first with ``seed``,
             the others with seeds derived from it), and keep the run whose last draw has the
             highest working level — the score its best ⌊quantile·samples⌋ samples reach,
@@ -162,7 +171,7 @@ def tune(
         batch=batch, quantile=quantile, lr=lr, method=method, level=level, seed=seed,
         progress=progress, callback=callback, nan_policy=nan_policy,
         update_threads=update_threads, p0=p0, moves=moves, simulations=simulations,
-        restarts=restarts,
+        acceptance=acceptance, check_samples=check_samples, restarts=restarts,
     )  # fmt: skip
     seed, restarts = args.pop("seed"), args.pop("restarts")
     if restarts > 1:

@@ -421,6 +421,19 @@ class LatentMixtureVAE(_FrozenVAEPrior):
         return self
 
     @torch.no_grad()
+    def scale_spread_(self, factor: float) -> LatentMixtureVAE:
+        """Every component's standard deviations times ``factor`` > 0, in place (the means
+        and weights kept; σ stays floored at ``min_sigma``). Subset simulation narrows its
+        fit with it until enough of its samples keep to the event (:mod:`mace.inference.subset`).
+
+        Returns:
+            self.
+        """
+        factor = _validate.positive_real("factor", factor)
+        self.log_sigmas.add_(math.log(factor))
+        return self
+
+    @torch.no_grad()
     def reset(self) -> None:
         """Back to the untuned prior: every component at mean 0, σ = the initial σ (σ_z by
         default), equal logits."""

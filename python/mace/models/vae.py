@@ -640,6 +640,18 @@ class LatentPriorVAE(nn.Module):
         ).sum(dim=-1)
 
     @torch.no_grad()
+    def scale_spread_(self, factor: float) -> LatentPriorVAE:
+        """σ times ``factor`` > 0, in place (μ kept): how subset simulation narrows its fit
+        until enough of its samples keep to the event (:mod:`mace.inference.subset`).
+
+        Returns:
+            self.
+        """
+        factor = _validate.positive_real("factor", factor)
+        self.log_sigma.add_(math.log(factor))
+        return self
+
+    @torch.no_grad()
     def reset(self) -> None:
         """Back to the untuned prior μ = 0, σ = the initial σ (σ_z by default)."""
         self.mu.zero_()
