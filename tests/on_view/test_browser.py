@@ -75,6 +75,14 @@ def save_shot(png: bytes, domain: str) -> None:
     assert path.stat().st_size < 300_000
 
 
+def open_page(page: Any, url: str) -> None:
+    """``page.goto(url)``, then hide viser's toasts (Mantine notifications: "Software WebGL
+    rendering detected" on these GPU-less machines), which would cover the scene in the
+    screenshots and count as drawn in :func:`not_blank`."""
+    page.goto(url)
+    page.add_style_tag(content="[class*='mantine-Notification'] { display: none !important; }")
+
+
 def new_page(browser: Any) -> Any:
     """A page of :data:`VIEWPORT`; software WebGL on a busy machine is slow: long timeouts."""
     page = browser.new_page(viewport=VIEWPORT)
@@ -107,7 +115,7 @@ def test_scene_is_served_and_drawn(browser, folders, measured, domain):
         page = new_page(browser)
         try:
             t1 = time.perf_counter()
-            page.goto(viewer.url)
+            open_page(page, viewer.url)
             wait_client(viewer)
             png, drawn = wait_drawn(page)
             frac = not_blank(png)
@@ -146,7 +154,7 @@ def test_cli_opens_the_folder(browser, folders, measured):
         assert m, line
         page = new_page(browser)
         try:
-            page.goto(m.group(1))
+            open_page(page, m.group(1))
             png, _ = wait_drawn(page)
             assert not_blank(png) >= 0.003
         finally:
@@ -168,7 +176,7 @@ def test_frame_time_of_64_samples_of_2048_points(browser, folders, measured):
         assert len(h.points) == 64 * 2048
         page = new_page(browser)
         try:
-            page.goto(viewer.url)
+            open_page(page, viewer.url)
             wait_client(viewer)
             wait_drawn(page)
             page.evaluate(
@@ -210,7 +218,7 @@ def test_html_page_replays_offline(browser, folders, tmp_path, measured):
     assert "__VISER_EMBED_DATA__" in text and "<script" in text
     page = new_page(browser)
     try:
-        page.goto(html.as_uri())
+        open_page(page, html.as_uri())
         png, took = wait_drawn(page)
         assert not_blank(png) >= 0.003
     finally:
