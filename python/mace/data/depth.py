@@ -388,19 +388,19 @@ def depth_view(mesh: Any, camera: Camera) -> DepthView:
 
 
 def _bad(path: Path, where: str | None, expected: str, got: str) -> ObservationError:
-    from mace.data.io import _bad as bad
+    from mace._documents import _bad as bad
 
     return bad(path, where, expected, got)
 
 
 def _read(path: Path, limit: int) -> bytes:
-    from mace.data.io import _read_file
+    from mace._documents import _read_file
 
     return _read_file(path, limit)
 
 
 def _read_camera(path: Path) -> dict[str, Any]:
-    from mace.data.io import _check_keys, _number, _numbers, _problem
+    from mace._documents import _check_keys, _number, _numbers, _problem
 
     if path.suffix.lower() != ".json":
         raise _bad(path, None, "a camera file ending in .json", repr(path.suffix))
@@ -540,7 +540,7 @@ def read_depth(image: str | Path, camera: str | Path) -> DepthView:
             quaternion=cam.get("quaternion", (0.0, 0.0, 0.0, 1.0)),
         )
     except InputError as e:
-        from mace.data.io import _from_input_error
+        from mace._documents import _from_input_error
 
         raise _from_input_error(camera, e) from None
     points = c.backproject(depth).astype(np.float32)

@@ -44,7 +44,7 @@ from mace._fingers import DEFAULT_FINGERS, OOD_FINGERS, finger_layout
 from mace.scoring import finger_contacts, finger_contacts_mesh
 
 if TYPE_CHECKING:
-    from mace.data.io import Contacts
+    from mace.tasks.contacts_file import Contacts
 
 __all__ = ["DEFAULT_FINGERS", "OOD_FINGERS", "GraspTask", "finger_layout"]
 
@@ -163,7 +163,7 @@ class GraspTask:
             InputError: not a :class:`~mace.data.Contacts`; ``form``, ``tau``, ``miss_cost``
                 out of range; ``form="points"`` without measured points.
         """
-        from mace.data.io import Contacts
+        from mace.tasks.contacts_file import Contacts
 
         if not isinstance(observation, Contacts):
             raise _validate.fail("observation", "a mace.data.Contacts", type(observation).__name__)
@@ -201,7 +201,7 @@ class GraspTask:
         depth, hit)``: contact points ``(F, 3)`` (NaN rows for misses) or depths ``(F,)``
         (NaN for misses), exactly one of the two; ``kwargs`` as for :meth:`from_observation`.
         """
-        from mace.data.io import Contacts
+        from mace.tasks.contacts_file import Contacts
 
         observation = Contacts.from_arrays(fingers, radius, contacts=contacts, depth=depth, hit=hit)
         return cls.from_observation(observation, **kwargs)
