@@ -6,17 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
 import import_graph  # noqa: E402
-
-#: The circles still there (see issue #22); each one removed leaves this list.
-REMAINING = [
-    "mace.collision <-> mace.collision_matrix <-> mace.robots",
-]
 
 
 def test_the_graph_sees_lazy_relative_and_submodule_imports(tmp_path: Path) -> None:
@@ -44,7 +37,6 @@ def test_the_inference_engine_is_in_no_circle() -> None:
     assert not [c for c in found if "mace" in c]  # nothing imports the package back
 
 
-@pytest.mark.xfail(strict=False, reason="circles left: " + "; ".join(REMAINING))
 def test_no_import_circle() -> None:
     out = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "import_graph.py")],
@@ -52,3 +44,4 @@ def test_no_import_circle() -> None:
         text=True,
     )
     assert out.returncode == 0, out.stdout
+    assert import_graph.circles(import_graph.graph()) == []

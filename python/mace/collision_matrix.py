@@ -37,6 +37,8 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from mace import _files, _validate
+from mace._arm_core import SELF_COLLISION, arm_core
+from mace._rebuilt import Arm
 from mace.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -338,10 +340,7 @@ def collision_matrix(
     """
     from tqdm.auto import tqdm
 
-    from mace.collision import SELF_COLLISION, ArmChecker
-    from mace.robots import UrdfRobot
-
-    if not isinstance(robot, UrdfRobot):
+    if not isinstance(robot, Arm):  # a mace.robots.UrdfRobot (Arm's one subclass)
         raise _validate.fail("robot", "a mace.robots.UrdfRobot", type(robot))
     samples = _validate.positive_int("samples", samples)
     seed = None if seed is None else _validate.seed("seed", seed)
@@ -367,8 +366,10 @@ def collision_matrix(
 
     def collides(pair: tuple[str, str], batch: np.ndarray) -> np.ndarray:
         probe._only_pairs = (pair,)  # type: ignore[attr-defined]
-        checker = ArmChecker(probe, obstacles=(), floor=False, self_collision=True)
-        verdict = checker.check_detailed(batch).verdict
+        # the checker of mace.collision.ArmChecker(probe, obstacles=(), floor=False), built
+        # here: the robot is handed down to the core, not up to mace.collision
+        core = arm_core(probe, floor=False, self_collision=True, margin=0.0, geometry="hull")
+        _, _, verdict = core.check(np.ascontiguousarray(batch, dtype=np.float64))
         return np.asarray(verdict) == SELF_COLLISION
 
     bar = tqdm(total=len(candidates), desc="collision matrix", disable=not progress)

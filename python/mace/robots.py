@@ -35,16 +35,28 @@ import os
 import struct
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mace import _core, _files, _validate
+from mace import _validate
 from mace._arrays import Origin, float_array
-from mace.collision_matrix import CollisionMatrix, as_matrix, collision_matrix, parse_xml, read_srdf
+from mace._link_geometry import (
+    HULL_MARGIN,
+    Capsules,
+    Hulls,
+    _degenerate,
+    _fit_capsules,
+    _hulls,
+    _primitive_vertices,
+    mesh_vertices,
+)
+from mace._rebuilt import Arm, Rebuilt, _rebuild  # noqa: F401 (pickles made before name them here)
+from mace.collision_matrix import CollisionMatrix, collision_matrix, read_srdf
 from mace.errors import InputError
+from mace.urdf import MAX_URDF_BYTES, _floats, _origin, _rpy_matrix
+from mace.urdf import read_urdf as _read_urdf
 
 __all__ = [
     "BASE_POSITION",
@@ -64,245 +76,21 @@ __all__ = [
 #: and the shipped ``panda-ik`` prior place the Panda's base (``panda_link0``) by default.
 BASE_POSITION: tuple[float, float, float] = (-0.6, 0.0, 0.0)
 
-#: Padding added to every fitted capsule and every hull (m): PyBullet's 1 mm collision
-#: margin on convex hulls plus 0.1 mm of slack for rounding.
-HULL_MARGIN = 0.0011
-
 #: Link poses :meth:`UrdfRobot.ee_pose` computes per call of the chain's batched FK.
 _POSE_CHUNK = 1 << 16
 
 #: The largest collision mesh file a URDF may name (bytes).
 MAX_MESH_BYTES = 1 << 28
 
-#: The largest URDF file read (bytes).
-MAX_URDF_BYTES = 64 * 1024 * 1024
-
-_FIXED, _REVOLUTE, _PRISMATIC = 0, 1, 2
-_KINDS = {"fixed": _FIXED, "revolute": _REVOLUTE, "continuous": _REVOLUTE, "prismatic": _PRISMATIC}
-
-
-@dataclass(frozen=True)
-class Capsules:
-    """Collision capsules in link frames: capsule ``i`` is the set of points within
-    ``radius[i]`` of the segment ``a[i]``–``b[i]`` (link ``link[i]``'s coordinates)."""
-
-    link: np.ndarray  # (C,) int64
-    a: np.ndarray  # (C, 3) float64
-    b: np.ndarray  # (C, 3) float64
-    radius: np.ndarray  # (C,) float64
-
-
-@dataclass(frozen=True)
-class Hulls:
-    """Convex hulls in link frames: hull ``i`` belongs to link ``link[i]`` and is the convex
-    hull of ``vertices[offsets[i]:offsets[i + 1]]`` (link coordinates), grown by ``pad[i]``
-    (:data:`HULL_MARGIN`, plus the float32 hull's worst excess — ≈ 0)."""
-
-    link: np.ndarray  # (H,) int64
-    offsets: np.ndarray  # (H + 1,) int64
-    vertices: np.ndarray  # (V, 3) float64
-    pad: np.ndarray  # (H,) float64
-
-    def of(self, i: int) -> np.ndarray:
-        """Vertices ``(n, 3)`` of hull ``i``."""
-        return self.vertices[self.offsets[i] : self.offsets[i + 1]]
-
-
-@dataclass(frozen=True)
-class _Joint:
-    name: str
-    kind: str
-    parent: str
-    child: str
-    xyz: tuple[float, float, float]
-    rpy: tuple[float, float, float]
-    axis: tuple[float, float, float]
-    lower: float
-    upper: float
-    mimic: tuple[str, float, float] | None = None
-
-
-def _floats(text: str | None, default: tuple[float, ...], where: str = "urdf") -> tuple[float, ...]:
-    """The numbers of a URDF attribute (``default`` when it is absent): as many as
-    ``default`` has, finite; otherwise an InputError naming ``where``."""
-    if text is None:
-        return default
-    try:
-        values = tuple(float(v) for v in text.split())
-    except ValueError:
-        values = ()
-    if len(values) != len(default) or not all(math.isfinite(v) for v in values):
-        raise InputError(f"{where}: expected {len(default)} finite numbers, got {text!r}")
-    return values
-
-
-def _origin(
-    el: ET.Element | None, where: str = "urdf"
-) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    if el is None:
-        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    xyz = _floats(el.get("xyz"), (0.0, 0.0, 0.0), f"{where} origin xyz")
-    return xyz, _floats(el.get("rpy"), (0.0, 0.0, 0.0), f"{where} origin rpy")
-
-
-def _number(text: str | None, default: str, where: str) -> float:
-    try:
-        v = float(text if text is not None else default)
-    except ValueError:
-        raise InputError(f"{where}: expected a number, got {text!r}") from None
-    if math.isnan(v):
-        raise InputError(f"{where}: expected a number, got {text!r}")
-    return v
-
-
-def _rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
-    """URDF convention: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
 
 def load_mesh_vertices(path: str | os.PathLike[str]) -> np.ndarray:
     """Vertices ``(N, 3)`` float64 of a Wavefront ``.obj`` or an ``.stl`` (binary or ASCII)
-    mesh. Faces are not needed: collision shapes are taken as the convex hull of the
-    vertices, as PyBullet does."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in (".obj", ".stl"):
-        raise _validate.fail("path", "an .obj or .stl file", str(path))
-    try:
-        data = _files.read_regular(path, MAX_MESH_BYTES)
-    except _files.FileProblem as e:
-        raise InputError(f"path: {path}: {e}") from None
-    if suffix == ".obj":
-        verts = [
-            [float(v) for v in line.split()[1:4]]
-            for line in data.decode("utf-8", errors="replace").splitlines()
-            if line.startswith("v ")
-        ]
-        out = np.array(verts, dtype=np.float64).reshape(-1, 3)
-    else:
-        n = struct.unpack_from("<I", data, 80)[0] if len(data) >= 84 else -1
-        if len(data) == 84 + 50 * n:  # binary: 80-byte header, count, 50 bytes per facet
-            rec = np.frombuffer(data, dtype=np.uint8, offset=84).reshape(n, 50)
-            tri = rec[:, 12:48].copy().view("<f4").reshape(n * 3, 3)
-            out = tri.astype(np.float64)
-        else:
-            verts = [
-                [float(v) for v in line.split()[1:4]]
-                for line in data.decode("utf-8", errors="replace").splitlines()
-                if line.strip().startswith("vertex")
-            ]
-            out = np.array(verts, dtype=np.float64).reshape(-1, 3)
-    if out.shape[0] == 0:
-        raise InputError(f"path: {path} holds no vertices")
-    return out
+    mesh of at most :data:`MAX_MESH_BYTES` (read at each call). Faces are not needed:
+    collision shapes are taken as the convex hull of the vertices, as PyBullet does."""
+    return mesh_vertices(path, MAX_MESH_BYTES)
 
 
-def _primitive_vertices(geom: ET.Element) -> tuple[str, np.ndarray] | None:
-    """Points whose convex hull holds a URDF primitive (box, sphere, cylinder), with the
-    primitive's description; ``None`` for none. Raises ``ValueError`` (saying what is wrong)
-    for unreadable or non-positive sizes."""
-
-    def sizes(el: ET.Element, attr: str, n: int, default: str) -> tuple[float, ...]:
-        text = el.get(attr, default)
-        try:
-            vals = tuple(float(v) for v in text.split())
-        except ValueError:
-            raise ValueError(f"{attr}={text!r} is not {n} number(s)") from None
-        if len(vals) != n or not all(math.isfinite(v) and v > 0 for v in vals):
-            raise ValueError(f"{attr}={text!r}: expected {n} finite number(s) > 0")
-        return vals
-
-    box = geom.find("box")
-    if box is not None:
-        h = np.array(sizes(box, "size", 3, "")) / 2
-        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-        return f"<box size={box.get('size', '')!r}>", corners * h
-    sphere = geom.find("sphere")
-    if sphere is not None:
-        (r,) = sizes(sphere, "radius", 1, "")
-        return f"<sphere radius={sphere.get('radius')!r}>", np.vstack(
-            [np.eye(3) * r, -np.eye(3) * r]
-        )
-    cyl = geom.find("cylinder")
-    if cyl is not None:
-        (r,) = sizes(cyl, "radius", 1, "")
-        (length,) = sizes(cyl, "length", 1, "")
-        half = length / 2
-        n = 32
-        rr = r / math.cos(math.pi / n)  # circumscribed polygon: its hull holds the circle
-        th = np.arange(n) * 2 * math.pi / n
-        ring = np.stack([rr * np.cos(th), rr * np.sin(th)], axis=1)
-        what = f"<cylinder radius={cyl.get('radius')!r} length={cyl.get('length')!r}>"
-        return what, np.vstack([np.c_[ring, np.full(n, z)] for z in (-half, half)])
-    return None
-
-
-#: Relative thickness (to the largest extent) at or below which collision geometry counts
-#: as degenerate — a point, a segment or a flat patch: its convex hull has no volume.
-DEGENERATE = 1e-9
-
-
-def _degenerate(v: np.ndarray) -> str | None:
-    """Why the convex hull of the points ``v`` ``(N, 3)`` has no volume (``None`` if it has
-    one): non-finite, a single point, collinear or flat (up to :data:`DEGENERATE`)."""
-    if v.shape[0] == 0:
-        return "has no vertices"
-    if not np.all(np.isfinite(v)):
-        return "has non-finite coordinates"
-    c = v - v.mean(axis=0)
-    with np.errstate(all="ignore"):
-        _, _, vt = np.linalg.svd(c, full_matrices=False)
-        proj = c @ vt.T
-    spans = np.pad(np.ptp(proj, axis=0), (0, 3 - proj.shape[1]))
-    if not np.all(np.isfinite(spans)):
-        return "has coordinates too large to handle"
-    if not spans[0] > 0:
-        return "is a single point (zero volume)"
-    if spans[1] <= DEGENERATE * spans[0]:
-        return "is collinear (a segment: zero volume)"
-    if spans[2] <= DEGENERATE * spans[0]:
-        return "is flat (zero volume)"
-    return None
-
-
-def _rebuild(cls: type, args: tuple[Any, ...], kwargs: dict[str, Any]) -> Any:
-    return cls(*args, **kwargs)
-
-
-class Rebuilt:
-    """Pickled as the call that made it: an object holding Rust-core handles (which do not
-    pickle) travels — to a Ray worker, through ``copy.deepcopy`` — as its class and
-    constructor arguments and is built again on the other side (a URDF is read again
-    there: it must exist at the same path)."""
-
-    _init_call: tuple[tuple[Any, ...], dict[str, Any]]
-
-    def __new__(cls, *args: Any, **kwargs: Any) -> Any:
-        self = super().__new__(cls)
-        self._init_call = (args, kwargs)
-        return self
-
-    def __reduce__(self) -> tuple[Any, ...]:
-        args, kwargs = self._init_call
-        return (_rebuild, (type(self), args, kwargs))
-
-
-class UrdfRobot(Rebuilt):
+class UrdfRobot(Arm):
     """A robot arm read from a URDF file.
 
     The arm runs from ``base_link`` (default: the URDF's root link) to ``ee_link``; links
@@ -358,6 +146,26 @@ class UrdfRobot(Rebuilt):
             element), an unknown link or joint name, a branching arm without ``ee_link``.
     """
 
+    # set by mace.urdf.read_urdf, which reads the file
+    link_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    base_link: str
+    ee_link: str
+    held_values: dict[str, float]
+    mimic: dict[str, tuple[str, float, float]]
+    continuous_joints: tuple[str, ...]
+    disabled_collisions: CollisionMatrix | None
+    _chain: Any
+    _held: dict[str, float]
+    _root_link: str
+    _parents: np.ndarray
+    _group: np.ndarray
+    _links_xml: dict[str, ET.Element]
+    _ee_index: int
+    _extra_exclusions: tuple[tuple[str, str], ...]
+
     def __init__(
         self,
         urdf: str | os.PathLike[str],
@@ -389,261 +197,14 @@ class UrdfRobot(Rebuilt):
         self.continuous_range = _validate.positive_real("continuous_range", continuous_range)
         if not math.isfinite(self.continuous_range):
             raise _validate.fail("continuous_range", "a finite number > 0", continuous_range)
-        file = f"urdf: {self.urdf_path}"
-        try:
-            text = _files.read_text(self.urdf_path, MAX_URDF_BYTES)
-        except _files.FileProblem as e:
-            raise InputError(f"{file}: cannot be read ({e})") from None
-        root = parse_xml(text, file)
-        if root.tag != "robot":
-            raise InputError(f"{file}: expected a <robot> root element, got <{root.tag}>")
-        links: dict[str, ET.Element] = {}
-        for el in root.findall("link"):
-            name = el.get("name")
-            if not name:
-                raise InputError(f"{file}: a <link> has no name")
-            if name in links:
-                raise InputError(f"{file}: link {name!r}: defined twice")
-            links[name] = el
-        joints = [self._joint(el, file) for el in root.findall("joint")]
-        jmap: dict[str, _Joint] = {}
-        joint_of: dict[str, _Joint] = {}
-        for j in joints:
-            where = f"{file}: joint {j.name!r}"
-            if not j.name:
-                raise InputError(f"{where}: has no name")
-            if j.name in jmap:
-                raise InputError(f"{where}: defined twice")
-            jmap[j.name] = j
-            for role, link in (("parent", j.parent), ("child", j.child)):
-                if link not in links:
-                    raise InputError(f"{where}: {role} link {link!r} is not a <link> of the file")
-            if j.child in joint_of:
-                raise InputError(
-                    f"{where}: link {j.child!r} is already the child of joint "
-                    f"{joint_of[j.child].name!r}"
-                )
-            joint_of[j.child] = j
-        roots = [n for n in links if n not in joint_of]
-        if len(roots) != 1:
-            raise InputError(f"{file}: expected one root link, got {roots}")
-        # topological order, joints in file order (PyBullet's link numbering)
-        full_order = [roots[0]]
-        placed = {roots[0]}
-        pending = list(joints)
-        while pending:
-            rest = [j for j in pending if j.parent not in placed]
-            ready = [j for j in pending if j.parent in placed]
-            if not ready:
-                raise InputError(f"{file}: joints do not form a tree rooted at the root link")
-            for j in ready:
-                full_order.append(j.child)
-                placed.add(j.child)
-            pending = rest
-        # the arm: base_link and every link below it
-        base_name = roots[0] if base_link is None else base_link
-        if not isinstance(base_name, str) or base_name not in links:
-            raise _validate.fail("base_link", f"the name of a link of {self.urdf_path}", base_link)
-        kept = {base_name}
-        for n in full_order:
-            if n in joint_of and joint_of[n].parent in kept:
-                kept.add(n)
-        order = [n for n in full_order if n in kept]
-        kept_joints = {joint_of[n].name for n in order[1:]}
-        below = f"below base_link {base_name!r}"
-        for name in held:
-            if name not in jmap:
-                raise _validate.fail("held", "names of moving joints", name)
-            if name not in kept_joints:
-                raise _validate.fail("held", f"names of moving joints {below}", name)
-            if jmap[name].kind == "fixed":
-                raise _validate.fail("held", "names of moving joints (not fixed ones)", name)
-
-        # mimic joints: each resolved to (leader, scale, offset), leader a joint that is
-        # neither a mimic nor held (then it may be in q) or a held one (then constant)
-        def resolve(name: str) -> tuple[str, float, float]:
-            scale, offset, seen = 1.0, 0.0, [name]
-            cur = jmap[name]
-            while cur.mimic is not None and cur.name not in held:
-                lead, m, o = cur.mimic
-                where = f"{file}: joint {cur.name!r}"
-                if lead not in jmap:
-                    raise InputError(f"{where}: mimics unknown joint {lead!r}")
-                if lead not in kept_joints:
-                    raise InputError(f"{where}: mimics joint {lead!r}, which is not {below}")
-                if jmap[lead].kind == "fixed":
-                    raise InputError(f"{where}: mimics fixed joint {lead!r}")
-                if lead in seen:
-                    raise InputError(f"{where}: mimic joints form a cycle ({' → '.join(seen)})")
-                seen.append(lead)
-                scale, offset = scale * m, scale * o + offset
-                cur = jmap[lead]
-            return cur.name, scale, offset
-
-        moving = [joint_of[n] for n in order[1:] if joint_of[n].kind != "fixed"]
-        driver = {j.name: resolve(j.name) for j in moving}
-        position = {n: i for i, n in enumerate(order)}
-
-        def drivers_to(link: str) -> set[str]:
-            out = set()
-            while link != base_name:
-                j = joint_of[link]
-                if j.kind != "fixed":
-                    lead = driver[j.name][0]
-                    if lead not in held:
-                        out.add(lead)
-                link = j.parent
-            return out
-
-        if ee_link is None:
-            parents_of = {joint_of[n].parent for n in order[1:]}
-            leaves = [n for n in order if n not in parents_of]
-            moved = [n for n in leaves if drivers_to(n)]  # leaves behind a moving joint
-            if len(moved) > 1:
-                listed = ", ".join(repr(n) for n in moved[:4]) + (", ..." if len(moved) > 4 else "")
-                raise InputError(
-                    f"{file}: the arm branches: {len(moved)} leaf links move with its joints "
-                    f"({listed}); pass ee_link (the end-effector link) to choose one"
-                )
-            ee = moved[0] if moved else order[-1]
-        else:
-            if not isinstance(ee_link, str) or ee_link not in links:
-                raise _validate.fail("ee_link", "the name of a link", ee_link)
-            if ee_link not in kept:
-                raise _validate.fail("ee_link", f"a link {below}", ee_link)
-            ee = ee_link
-        config = sorted(drivers_to(ee), key=lambda n: position[jmap[n].child])
-
-        def limits(j: _Joint) -> tuple[float, float]:
-            if j.kind == "continuous":
-                return -self.continuous_range, self.continuous_range
-            return j.lower, j.upper
-
-        def rest_value(name: str) -> float:
-            if name in held:
-                return held[name]
-            lo, hi = limits(jmap[name])
-            return min(max(0.0, lo), hi)
-
-        self.link_names: tuple[str, ...] = tuple(order)
-        index = position
-        L = len(order)
-        parents = np.full(L, -1, dtype=np.int64)
-        xyz = np.zeros((L, 3))
-        rpy = np.zeros((L, 3))
-        axes = np.zeros((L, 3))
-        kinds = np.zeros(L, dtype=np.int64)
-        dof_index = np.full(L, -1, dtype=np.int64)
-        held_v = np.zeros(L)
-        scale_v = np.ones(L)
-        xyz[0] = base
-        dof_of = {n: k for k, n in enumerate(config)}
-        self.held_values: dict[str, float] = {}
-        # links rigidly attached to each other (fixed or held joints) form one group
-        group = list(range(L))
-        for i, name in enumerate(order[1:], start=1):
-            j = joint_of[name]
-            parents[i] = index[j.parent]
-            xyz[i], rpy[i], axes[i] = j.xyz, j.rpy, j.axis
-            kinds[i] = _KINDS[j.kind]
-            if kinds[i] == _FIXED:
-                group[i] = group[parents[i]]
-                continue
-            lead, s, o = driver[j.name]
-            if lead in dof_of:
-                dof_index[i], scale_v[i], held_v[i] = dof_of[lead], s, o
-            else:
-                held_v[i] = s * rest_value(lead) + o
-                self.held_values[j.name] = float(held_v[i])
-                group[i] = group[parents[i]]
-        self.joint_names: tuple[str, ...] = tuple(config)
-        self._held = held  # the holds named by the caller
-        self.base_link = base_name
-        self.mimic: dict[str, tuple[str, float, float]] = {
-            j.name: j.mimic for j in moving if j.mimic is not None
-        }
-        self.continuous_joints: tuple[str, ...] = tuple(
-            n for n in config if jmap[n].kind == "continuous"
-        )
-        self._root_link = roots[0]
-        self.lower = np.array([limits(jmap[n])[0] for n in config], dtype=np.float64)
-        self.upper = np.array([limits(jmap[n])[1] for n in config], dtype=np.float64)
-        follows = bool(np.any((dof_index >= 0) & ((scale_v != 1.0) | (held_v != 0.0))))
-        args = (parents, xyz, rpy, axes, kinds, dof_index, held_v, self.lower, self.upper)
-        try:
-            if follows:
-                self._chain = _core.KinematicChain(*args, scale_v)
-            else:
-                self._chain = _core.KinematicChain(*args)
-        except InputError as e:  # e.g. a moving joint with a zero axis
-            raise InputError(f"{file}: {e}") from None
-        except TypeError:  # an extension built before mimic joints were supported
-            raise InputError(
-                f"{file}: mimic joints need a newer mace._core (rebuild the extension)"
-            ) from None
-        self._parents = parents
-        self._group = np.array(group, dtype=np.int64)
-        self._links_xml = {n: links[n] for n in order}
-        # degenerate or unreadable primitives are refused now, naming the file and link
-        # (meshes are read, and checked, when the collision geometry is first needed)
-        for name, el in self._links_xml.items():
-            self._collision_vertices(name, el, meshes=False)
-        self.ee_link = ee
-        self._ee_index = index[ee]
-        self._extra_exclusions = tuple(adjacent_exclusions)
-        for a, b in self._extra_exclusions:
-            if a not in index or b not in index:
-                raise _validate.fail("adjacent_exclusions", "pairs of link names", (a, b))
-        self.disabled_collisions: CollisionMatrix | None = None
-        if disabled_collisions is not None:
-            matrix = as_matrix(disabled_collisions)
-            matrix.check_links(self.link_names)
-            self.disabled_collisions = matrix
-
-    @staticmethod
-    def _joint(el: ET.Element, file: str) -> _Joint:
-        where = f"{file}: joint {el.get('name')!r}"
-        xyz, rpy = _origin(el.find("origin"), where)
-        axis_el = el.find("axis")
-        axis_xyz = axis_el.get("xyz") if axis_el is not None else None
-        axis = _floats(axis_xyz, (1.0, 0.0, 0.0), f"{where} axis xyz")
-        kind = el.get("type", "fixed")
-        if kind not in _KINDS:
-            raise InputError(f"{where}: unsupported type {kind!r} (one of {sorted(_KINDS)})")
-        lim = el.find("limit")
-        if kind == "continuous" or lim is None:
-            lo, hi = -math.inf, math.inf
-        else:
-            lo = _number(lim.get("lower"), "0", f"{where} limit lower")
-            hi = _number(lim.get("upper"), "0", f"{where} limit upper")
-            if lo > hi:
-                raise InputError(f"{where} limit: expected lower ≤ upper, got {lo} > {hi}")
-        parent = el.find("parent")
-        child = el.find("child")
-        if parent is None or child is None:
-            raise InputError(f"{where}: lacks a parent or child")
-        mimic = None
-        mim = el.find("mimic")
-        if mim is not None and kind != "fixed":
-            lead = mim.get("joint")
-            if not lead:
-                raise InputError(f"{where}: <mimic> lacks its joint attribute")
-            m = _number(mim.get("multiplier"), "1", f"{where} mimic multiplier")
-            o = _number(mim.get("offset"), "0", f"{where} mimic offset")
-            if not (math.isfinite(m) and math.isfinite(o)):
-                raise InputError(f"{where} mimic: expected a finite multiplier and offset")
-            mimic = (lead, m, o)
-        return _Joint(
-            name=el.get("name", ""),
-            kind=kind,
-            parent=parent.get("link", ""),
-            child=child.get("link", ""),
-            xyz=xyz,  # type: ignore[arg-type]
-            rpy=rpy,  # type: ignore[arg-type]
-            axis=axis,  # type: ignore[arg-type]
-            lower=lo,
-            upper=hi,
-            mimic=mimic,
+        _read_urdf(
+            self,
+            base,
+            held,
+            ee_link,
+            base_link,
+            adjacent_exclusions,
+            disabled_collisions,
         )
 
     # ---------------------------------------------------------------- kinematics
@@ -974,68 +535,6 @@ class UrdfRobot(Rebuilt):
             f"{type(self).__name__}(urdf={str(self.urdf_path)!r}, dof={self.dof}, "
             f"base_position={self.base_position})"
         )
-
-
-_CAPSULE_CACHE: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-
-
-def _fit_capsules(
-    key: str, link_names: tuple[str, ...], robot: UrdfRobot
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    if key not in _CAPSULE_CACHE:
-        links, a_s, b_s, r_s = [], [], [], []
-        for i, name in enumerate(link_names):
-            v = robot.link_vertices(name)
-            if v is None:
-                continue
-            pieces = robot.capsule_pieces.get(name, 1)
-            a, b, r = _core.fit_capsules(
-                np.ascontiguousarray(v, dtype=np.float64), pieces, HULL_MARGIN
-            )
-            links.extend([i] * len(r))
-            a_s.append(a)
-            b_s.append(b)
-            r_s.append(r)
-        none = [np.zeros((0, 3))]  # a robot without collision geometry has no capsules
-        out = (
-            np.array(links, dtype=np.int64),
-            np.concatenate(a_s or none).reshape(-1, 3),
-            np.concatenate(b_s or none).reshape(-1, 3),
-            np.concatenate(r_s or [np.zeros(0)]),
-        )
-        for arr in out:
-            arr.setflags(write=False)
-        _CAPSULE_CACHE[key] = out
-    return _CAPSULE_CACHE[key]
-
-
-_HULL_CACHE: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-
-
-def _hulls(
-    key: str, link_names: tuple[str, ...], robot: UrdfRobot
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    if key not in _HULL_CACHE:
-        links, parts, pads = [], [], []
-        for i, name in enumerate(link_names):
-            v = robot.link_vertices(name)
-            if v is None:
-                continue
-            verts, excess = _core.hull_vertices(np.ascontiguousarray(v, dtype=np.float64))
-            links.append(i)
-            parts.append(verts)
-            pads.append(HULL_MARGIN + excess)
-        sizes = [len(p) for p in parts]
-        out = (
-            np.array(links, dtype=np.int64),
-            np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
-            np.concatenate(parts).reshape(-1, 3) if parts else np.zeros((0, 3)),
-            np.array(pads, dtype=np.float64),
-        )
-        for arr in out:
-            arr.setflags(write=False)
-        _HULL_CACHE[key] = out
-    return _HULL_CACHE[key]
 
 
 def panda_urdf() -> Path:

@@ -66,10 +66,6 @@ class Contacts:
     read-only.
     """
 
-    # named by the module it was first defined in, so that pickles and digests of an
-    # observation stay the same (mace.data.io re-exports it)
-    __module__ = "mace.data.io"
-
     directions: np.ndarray
     radius: float
     depth: np.ndarray
@@ -268,3 +264,8 @@ def write_contacts(path: str | Path, contacts: Contacts) -> Path:
     rows = ",\n".join(f"    {json.dumps(v)}" for v in doc[key])
     path.write_text(f"{{\n{head},\n  {json.dumps(key)}: [\n{rows}\n  ]\n}}\n", encoding="utf-8")
     return path
+
+
+# named by mace.data.io, which re-exports it (where it was first defined): pickles and
+# digests of it stay the same
+Contacts.__module__ = "mace.data.io"
