@@ -43,6 +43,7 @@ from mace.obstacles import (
     PointCloud,
     Sphere,
     TriangleMesh,
+    _rotation,  # noqa: F401 (mace.plots reads it here)
     _shape_args,
 )
 from mace.robots import UrdfRobot

@@ -467,7 +467,7 @@ _DRAW_SEED = 0
 
 
 def _rotation(quat_xyzw: Any) -> np.ndarray:
-    from mace.obstacles import _rotation as rot
+    from mace.collision import _rotation as rot
 
     return np.asarray(rot(tuple(quat_xyzw)), dtype=np.float64)
 
