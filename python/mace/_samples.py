@@ -1,6 +1,9 @@
-"""Sample batches as the engine handles them: a tensor ``(n, ...)`` or an indexable batch
-object (see :class:`mace.Model`). Moving them to the CPU, concatenating them, and the device
-their index tensors go to. A leaf module: torch only.
+"""Sample batches as the engine and the domains handle them: a tensor or array ``(n, ...)``
+or an indexable batch object with ``.points`` (see :class:`mace.Model`). Their length, rows
+taken and parts joined, moving them to the CPU, concatenating them, the device their index
+tensors go to, and their points as a tensor or an array. torch and numpy only (the
+:class:`~mace.models.LatentSamples` case of :func:`take` and :func:`join` imports it when
+called).
 """
 
 from __future__ import annotations
@@ -8,10 +11,22 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["concat", "index_device", "to_cpu"]
+__all__ = [
+    "concat",
+    "cpu_points",
+    "float64_numpy",
+    "index_device",
+    "join",
+    "length",
+    "points_numpy",
+    "points_of",
+    "take",
+    "to_cpu",
+]
 
 
 def to_cpu(obj: Any) -> tuple[Any, bool]:
@@ -68,3 +83,75 @@ def index_device(x: Any) -> torch.device:
         return x.device
     pts = getattr(x, "points", None)
     return pts.device if isinstance(pts, Tensor) else torch.device("cpu")
+
+
+def points_of(x: Any) -> Any:
+    """The ``.points`` of a batch object that has them, ``x`` itself otherwise."""
+    return getattr(x, "points", x)
+
+
+def length(x: Any) -> int:
+    """How many samples: ``len()`` of a batch object with ``.points``, the first dimension of
+    a tensor or an array."""
+    return len(x) if hasattr(x, "points") else int(x.shape[0])
+
+
+def take(x: Any, index: Tensor) -> Any:
+    """The rows ``index`` (a LongTensor) of samples: a draw with ``.points``, a tensor or an
+    array. A :class:`~mace.models.LatentSamples` draw gives a copy without the draw's encoder
+    cache (a kept part must not hold its batch); a batch object that cannot be indexed, the
+    rows of its points."""
+    from mace.models.vae import LatentSamples
+
+    if isinstance(x, np.ndarray):
+        return x[index.numpy()]
+    if isinstance(x, LatentSamples):
+        return LatentSamples(x.points[index], x.z[index])
+    if isinstance(x, Tensor):
+        return x[index]
+    if hasattr(x, "points"):
+        try:
+            return x[index]
+        except TypeError:  # not indexable: its points
+            return torch.as_tensor(x.points)[index]
+    return torch.as_tensor(x)[index]
+
+
+def join(parts: list[Any]) -> Any:
+    """One batch of the parts that :func:`take` kept: a LatentSamples without the encoder
+    cache, an array, a tensor, or else the tensor of the parts' points (unlike
+    :func:`concat`, which keeps a batch object's own type and cache)."""
+    from mace.models.vae import LatentSamples
+
+    first = parts[0]
+    if isinstance(first, LatentSamples):
+        return LatentSamples(torch.cat([p.points for p in parts]), torch.cat([p.z for p in parts]))
+    if isinstance(first, np.ndarray):
+        return np.concatenate(parts)
+    if isinstance(first, Tensor):
+        return torch.cat(parts)
+    return torch.cat([torch.as_tensor(getattr(p, "points", p)) for p in parts])
+
+
+def points_numpy(x: Any, dtype: Any = None) -> np.ndarray:
+    """The points of ``x`` (its ``.points`` or itself) as a numpy array, detached and on the
+    CPU; as ``dtype`` when one is given."""
+    pts = getattr(x, "points", x)
+    if hasattr(pts, "detach"):
+        pts = pts.detach().cpu().numpy()
+    return np.asarray(pts) if dtype is None else np.asarray(pts, dtype=dtype)
+
+
+def cpu_points(x: Any) -> Tensor:
+    """The points of ``x`` (its ``.points`` or itself: a tensor, an array or nested lists) as a
+    contiguous float32 CPU tensor, detached."""
+    pts = getattr(x, "points", x)
+    if isinstance(pts, np.ndarray):
+        pts = torch.from_numpy(np.require(pts, np.float32, ["C", "W"]))
+    return torch.as_tensor(pts).detach().to("cpu", torch.float32).contiguous()
+
+
+def float64_numpy(x: Any) -> np.ndarray:
+    """Samples that are vectors (a tensor, an array or nested lists; e.g. joint
+    configurations) as a float64 numpy array, detached and on the CPU."""
+    return np.asarray(torch.as_tensor(x).detach().cpu().double())

@@ -11,28 +11,32 @@ domain's finger layouts, the reach domain's scenes and batch sizes) are dataclas
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import inspect
 import json
 import math
 import os
-import re
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-import torch
 
 from mace import _validate as v
-from mace import metrics, report
+from mace import report
 from mace._machine import machine_line
-from mace.domains._common import OBSERVATION_STREAM
-from mace.errors import InputError
-from mace.models.vae import LatentSamples
+from mace._samples import points_numpy
+from mace.domains import _reference
+from mace.domains._outputs import (
+    OUTPUT_MARKER,
+    claimed_output,
+    file_part,
+    prepare_json,
+    prepare_output,
+)
+from mace.domains._records import Evaluation, Observation, Run
+from mace.domains._reference import Reference
 from mace.schedule import Schedule
 
 __all__ = [
@@ -53,196 +57,6 @@ __all__ = [
 TUNE_METHODS = ("mace", "is", "best", "subset")
 #: How methods are labelled in tables and figures.
 LABELS = {"prior": "prior", "mace": "MACE", "is": "IS", "best": "best-of-N", "subset": "subset"}
-#: The file mace writes into every output folder it makes or writes into (demo, infer). A
-#: non-empty folder without it holds someone else's files and is refused
-#: (:func:`prepare_output`); a folder with it may be written over.
-OUTPUT_MARKER = ".mace-output"
-
-
-def prepare_output(folder: str | Path, name: str = "out") -> Path:
-    """Check and claim an output folder before any work: refuse a path that is a file, and a
-    non-empty folder that mace did not write (no :data:`OUTPUT_MARKER` in it: its files would
-    be written over); make the folder (and its parents) and write the marker into it, which
-    also tests that files can be written there. Every failure is an
-    :class:`~mace.InputError` naming ``name``."""
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise v.fail(name, "a folder (or a path to make one)", str(folder))
-    try:
-        if folder.is_dir():
-            entries = {p.name for p in folder.iterdir()}
-            if entries and OUTPUT_MARKER not in entries:
-                raise InputError(
-                    f"{name}: {str(folder)!r} is not empty and mace did not write it (no "
-                    f"{OUTPUT_MARKER} file in it): its files would be overwritten; choose a new "
-                    "or empty folder"
-                )
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / f"{OUTPUT_MARKER}.{os.getpid()}.tmp"
-        tmp.write_text(
-            "This folder was written by mace (mace demo / mace infer), which may overwrite "
-            "the files in it.\n"
-        )
-        os.replace(tmp, folder / OUTPUT_MARKER)
-    except OSError as e:
-        raise InputError(f"{name}: cannot write into {str(folder)!r}: {e.strerror or e}") from None
-    return folder
-
-
-@contextlib.contextmanager
-def claimed_output(folder: str | Path, name: str = "out") -> Any:
-    """:func:`prepare_output` for the length of a ``with`` block: the folder (and parents)
-    that it made are removed again when the block fails before writing anything but the
-    marker into it."""
-    folder = Path(folder)
-    made = [p for p in (folder, *folder.parents) if not p.exists()]  # what mkdir will make
-    path = prepare_output(folder, name)
-    try:
-        yield path
-    except BaseException:
-        if made:
-            with contextlib.suppress(OSError):
-                if [p.name for p in path.iterdir()] == [OUTPUT_MARKER]:
-                    (path / OUTPUT_MARKER).unlink()
-                    for p in made:  # the folder, then the parents it needed (if empty)
-                        p.rmdir()
-        raise
-
-
-#: The keys of an :meth:`Evaluation.to_dict` document (how :func:`prepare_json` knows
-#: a JSON file that ``mace eval --json`` wrote).
-_EVALUATION_KEYS = ("domain", "observations", "seeds", "summary", "per_observation")
-
-
-def prepare_json(path: str | Path, name: str = "json_path") -> Path:
-    """Check an evaluation's JSON path before any work: not a folder; an existing file only
-    when it is an evaluation mace wrote (its keys are :meth:`Evaluation.to_dict`'s), since it
-    is written over; its folder is made and tested with a file written and removed there.
-    Every failure is an :class:`~mace.InputError` naming ``name``."""
-    from mace import _files
-
-    path = Path(path)
-    if path.is_dir():
-        raise v.fail(name, "a file path, not a folder", str(path))
-    if path.exists():
-        try:
-            doc = _files.parse_json(_files.read_text(path))
-            ours = isinstance(doc, dict) and all(k in doc for k in _EVALUATION_KEYS)
-        except Exception:  # unreadable, not JSON, too big or too deep: not an evaluation
-            ours = False
-        if not ours:
-            raise InputError(
-                f"{name}: {str(path)!r} exists and is not an evaluation mace wrote: it would be "
-                "overwritten; choose another path"
-            )
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        probe = path.parent / f".{path.name}.{os.getpid()}.tmp"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        raise InputError(f"{name}: cannot write {str(path)!r}: {e.strerror or e}") from None
-    return path
-
-
-_UNSAFE = re.compile(r"[^A-Za-z0-9_+-]+")
-
-
-def file_part(text: str) -> str:
-    """``text`` as a piece of a file name: runs of anything but letters, digits, ``_``, ``+``
-    and ``-`` become one ``_`` (so no separator, ``..`` or dot file), at most 64 characters.
-    Method keys go through it before they name a figure; names read from files never name
-    one (the figures use fixed names)."""
-    return _UNSAFE.sub("_", str(text))[:64] or "_"
-
-
-@dataclass(frozen=True)
-class Observation:
-    """One observation of a domain (the domains subclass it with their own fields).
-
-    Attributes:
-        name: a short label (``"box 3 of seed 0"``).
-        group: evaluations report one table per group (a finger layout, a scene).
-        truth: what produced the observation, when known (a cloud, ...); None for a real one.
-        seed: the ``seed`` of the :meth:`Domain.observations` call that made it (None for a
-            loaded one).
-        index: its position ``i`` in that call's observations, from whose seed sequence of
-            (domain, seed, i) it was made (None for a loaded one, and for one that holds
-            nothing random, like a reach scene).
-    """
-
-    name: str
-    group: str
-    truth: Any = field(default=None, repr=False)
-    seed: int | None = None
-    index: int | None = None
-
-
-@dataclass
-class Run:
-    """What one method produced on one observation.
-
-    Attributes:
-        method: the method's key (``"prior"``, ``"mace"``, a baseline's name).
-        output: a model (anything with ``sample``) or samples.
-        time_s: wall time of the inference (tuning, solving; 0 for the prior).
-        result: the :class:`~mace.TuneResult` when the method tunes.
-        samples: the draw the metrics and figures use (filled by :meth:`Domain.samples`).
-        draw_s: seconds that draw took.
-    """
-
-    method: str
-    output: Any
-    time_s: float = 0.0
-    result: Any = None
-    samples: Any = None
-    draw_s: float = 0.0
-
-
-@dataclass
-class Evaluation:
-    """What :meth:`Domain.evaluate` measured.
-
-    Attributes:
-        domain: the domain's name.
-        summary: ``{group: {method label: {metric: (mean, std)}}}`` over observations × seeds.
-        per_observation: ``{group: {method label: {metric: [values]}}}``.
-        observations: how many observations, and ``seeds``: the seeds of each.
-        runs: ``{observation name: {seed: {method: Run}}}`` when ``keep_runs`` was set.
-
-    Its :meth:`to_dict` also records ``"observation_stream"``: how the observations were
-    derived (:data:`mace.domains._common.OBSERVATION_STREAM`; a document without it was
-    computed on the stream before it).
-    """
-
-    domain: str
-    summary: dict[str, dict[str, dict[str, tuple[float, float]]]]
-    per_observation: dict[str, dict[str, dict[str, list[float]]]]
-    observations: int
-    seeds: tuple[int, ...]
-    runs: dict[str, dict[int, dict[str, Run]]] = field(default_factory=dict, repr=False)
-
-    def to_dict(self) -> dict[str, Any]:
-        """The summary and per-observation values (JSON-serialisable)."""
-        return {
-            "domain": self.domain,
-            "observation_stream": OBSERVATION_STREAM,
-            "observations": self.observations,
-            "seeds": list(self.seeds),
-            "summary": self.summary,
-            "per_observation": self.per_observation,
-        }
-
-    def tables(self) -> str:
-        """One text table per group."""
-        out = []
-        for g, t in self.summary.items():
-            first = next(iter(self.per_observation[g].values()))
-            runs = len(next(iter(first.values()), []))
-            n = runs // max(len(self.seeds), 1)
-            title = f"{self.domain}, {g}: {n} observation(s) × {len(self.seeds)} seed(s)"
-            out.append(report.format_table(t, title))
-        return "\n\n".join(out)
 
 
 @dataclass(frozen=True)
@@ -312,7 +126,7 @@ class Domain:
     def save_samples(self, samples: Any, observation: Observation, out: Path) -> list[str]:
         """Write posterior samples into ``out`` (``mace infer``); returns the paths."""
         out.mkdir(parents=True, exist_ok=True)
-        arr = np.asarray(_numpy(samples), dtype=np.float32)
+        arr = np.asarray(points_numpy(samples), dtype=np.float32)
         path = out / "samples.npy"
         np.save(path, arr)
         return [str(path)]
@@ -795,66 +609,16 @@ class Domain:
             :class:`~mace.models.LatentSamples` draw for the cloud domains, ``(k, dof)``
             configurations for reach), their scores, the acceptance counts and probability.
         """
-        from tqdm.auto import tqdm
-
-        level = v.real_in("level", level, 0.0, 1.0)
-        draws = v.positive_int("draws", draws)
-        batch = v.positive_int("batch", batch)
-        seed = v.seed("seed", seed)
-        if max_accepted is not None:
-            max_accepted = v.positive_int("max_accepted", max_accepted)
-        model = self.prior(observation)
-        task = self.task(observation)
-        gen = torch.Generator().manual_seed(seed)
-        kept: list[Any] = []
-        kept_scores: list[torch.Tensor] = []
-        done = accepted = 0
-        bar = tqdm(total=draws, desc=f"reference {self.name}", disable=not progress)
-        with contextlib.ExitStack() as stack:
-            stack.enter_context(torch.no_grad())
-            takes_generator = _takes_generator(model)
-            if not takes_generator:  # a user's model: the global RNG, forked and seeded
-                stack.enter_context(torch.random.fork_rng(devices=[]))
-                torch.manual_seed(seed)
-            while done < draws:
-                size = min(batch, draws - done)
-                x = model.sample(size, generator=gen) if takes_generator else model.sample(size)
-                score = _score_vector(task.score(x), size)
-                hit = torch.nonzero(score >= level).flatten()
-                used = size
-                if max_accepted is not None and accepted + len(hit) >= max_accepted:
-                    hit = hit[: max_accepted - accepted]
-                    used = int(hit[-1]) + 1
-                kept.append(_take(x, hit))
-                kept_scores.append(score[hit])
-                done += used
-                accepted += len(hit)
-                bar.update(used)
-                bar.set_postfix(accepted=accepted)
-                if max_accepted is not None and accepted >= max_accepted:
-                    break
-        bar.close()
-        if strict and accepted < 1e-3 * done:
-            raise InputError(
-                str(
-                    v.fail(
-                        "level",
-                        "a level whose prior event has probability ≥ 1e-3 (at least "
-                        f"{math.ceil(1e-3 * done)} of {done} draws accepted; strict=False "
-                        "returns a rarer reference anyway)",
-                        level,
-                    )
-                )
-                + f" (accepted {accepted} of {done})"
-            )
-        return Reference(
-            samples=_concat(kept),
-            scores=torch.cat(kept_scores),
-            level=level,
-            draws=done,
-            accepted=accepted,
-            probability=accepted / done,
+        return _reference.draw_reference(
+            self,
+            observation,
+            level,
+            draws,
+            batch=batch,
             seed=seed,
+            max_accepted=max_accepted,
+            progress=progress,
+            strict=strict,
         )
 
     def energy_distance(self, a: Any, b: Any, n: int = 48, seed: int = 0) -> float:
@@ -866,126 +630,18 @@ class Domain:
         :class:`~mace.models.LatentSamples` draw, configurations; a reach draw
         ``(batches, n, dof)`` counts as batches·n configurations) or a :class:`Reference` each.
         """
-        n = v.int_at_least("n", n, 2)
-        gen = torch.Generator().manual_seed(v.seed("seed", seed))
-        x, y = self._reference_samples(a, "a"), self._reference_samples(b, "b")
-        x = _take(x, torch.randperm(_length(x), generator=gen)[:n])
-        y = _take(y, torch.randperm(_length(y), generator=gen)[:n])
-        return metrics.energy_distance(x, y, self.sample_distance)
+        return _reference.energy_distance(self, a, b, n, seed)
 
     def noise_floor(self, reference: Any, n: int = 48, seed: int = 0) -> float:
         """The energy distance between two disjoint random subsets of ``n`` samples of
         ``reference`` (a :class:`Reference` or samples; needs ≥ 2·n of them): what
         :meth:`energy_distance` at this ``n`` gives for samples of the very same
         distribution, so the floor below which a method cannot be told from the reference."""
-        n = v.int_at_least("n", n, 2)
-        gen = torch.Generator().manual_seed(v.seed("seed", seed))
-        x = self._reference_samples(reference, "reference")
-        k = _length(x)
-        if k < 2 * n:
-            raise v.fail(
-                "reference", f"at least 2·n = {2 * n} samples (two disjoint subsets of {n})", k
-            )
-        perm = torch.randperm(k, generator=gen)
-        return metrics.energy_distance(
-            _take(x, perm[:n]), _take(x, perm[n : 2 * n]), self.sample_distance
-        )
+        return _reference.noise_floor(self, reference, n, seed)
 
     def _reference_samples(self, x: Any, name: str) -> Any:
         """Samples of a :class:`Reference` or samples; vectors ``(..., D)`` become rows."""
-        if isinstance(x, Reference):
-            x = x.samples
-        if callable(getattr(x, "sample", None)) and not hasattr(x, "points"):
-            raise v.fail(name, "samples or a Reference (draw the model's samples first)", x)
-        if self.sample_distance == "euclidean" and not hasattr(x, "points"):
-            if not isinstance(x, (np.ndarray, torch.Tensor)):
-                x = np.asarray(x)
-            if x.ndim > 2:
-                x = x.reshape(-1, x.shape[-1])
-        return x
-
-
-# ---------------------------------------------------------------------- reference
-
-
-@dataclass(frozen=True)
-class Reference:
-    """Samples of the prior conditioned on ``score ≥ level``, by rejection
-    (:meth:`Domain.reference`).
-
-    Attributes:
-        samples: the accepted samples in the domain's sample form (a
-            :class:`~mace.models.LatentSamples` draw for completion and grasp, ``(k, dof)``
-            configurations for reach).
-        scores: ``(k,)`` their scores (float64).
-        level: the event's threshold.
-        draws: how many prior draws were made.
-        accepted: k, how many were accepted.
-        probability: ``accepted / draws``, the estimated prior probability of the event.
-        seed: the seed of the draws.
-    """
-
-    samples: Any = field(repr=False)
-    scores: torch.Tensor = field(repr=False)
-    level: float
-    draws: int
-    accepted: int
-    probability: float
-    seed: int
-
-    def __len__(self) -> int:
-        return self.accepted
-
-
-def _takes_generator(model: Any) -> bool:
-    try:
-        params = inspect.signature(model.sample).parameters
-    except (TypeError, ValueError):
-        return False
-    return "generator" in params or any(
-        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()
-    )
-
-
-def _score_vector(score: Any, n: int) -> torch.Tensor:
-    s = score.detach().cpu() if isinstance(score, torch.Tensor) else torch.as_tensor(score)
-    s = s.to(torch.float64)
-    if tuple(s.shape) != (n,):
-        raise v.fail_shape("task.score", f"({n},) scores, one per sample", s.shape)
-    return s
-
-
-def _length(x: Any) -> int:
-    return len(x) if hasattr(x, "points") else int(x.shape[0])
-
-
-def _take(x: Any, index: torch.Tensor) -> Any:
-    """The rows ``index`` (a LongTensor) of samples: a draw with ``.points``, a tensor or an
-    array."""
-    if isinstance(x, np.ndarray):
-        return x[index.numpy()]
-    if isinstance(x, LatentSamples):  # copies, without the draw's encoder cache: a kept
-        return LatentSamples(x.points[index], x.z[index])  # part must not hold its batch
-    if isinstance(x, torch.Tensor):
-        return x[index]
-    if hasattr(x, "points"):
-        try:
-            return x[index]
-        except TypeError:  # not indexable: its points
-            return torch.as_tensor(x.points)[index]
-    return torch.as_tensor(x)[index]
-
-
-def _concat(parts: list[Any]) -> Any:
-    """One draw of the accepted parts (a LatentSamples without the encoder cache)."""
-    first = parts[0]
-    if isinstance(first, LatentSamples):
-        return LatentSamples(torch.cat([p.points for p in parts]), torch.cat([p.z for p in parts]))
-    if isinstance(first, np.ndarray):
-        return np.concatenate(parts)
-    if isinstance(first, torch.Tensor):
-        return torch.cat(parts)
-    return torch.cat([torch.as_tensor(getattr(p, "points", p)) for p in parts])
+        return _reference.reference_samples(self, x, name)
 
 
 def _reference_unit(domain: Domain, item: tuple[Observation, int, int]) -> Any:
@@ -1015,10 +671,3 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     if x.size == 0:
         return math.nan, math.nan
     return float(x.mean()), float(x.std())
-
-
-def _numpy(x: Any) -> np.ndarray:
-    pts = getattr(x, "points", x)
-    if hasattr(pts, "detach"):
-        pts = pts.detach().cpu().numpy()
-    return np.asarray(pts)
