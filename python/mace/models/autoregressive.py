@@ -62,6 +62,14 @@ from torch import Tensor, nn
 from mace import _core, _validate
 from mace._weights import FORMAT_VERSION, build_model, read_weights, save_weights
 from mace.errors import InputError
+from mace.models._ik_data import (
+    CONDITIONS,
+    ik_training_data,
+    pose_condition,
+    quaternion_matrix,
+    rotation_6d,
+)
+from mace.models._stacked_mlp import StackedMLP
 
 if TYPE_CHECKING:
     from mace.robots import UrdfRobot
@@ -77,45 +85,6 @@ __all__ = [
     "quaternion_matrix",
     "rotation_6d",
 ]
-
-#: The condition kinds of :class:`AutoregressiveIK` and the numbers each feeds the nets.
-CONDITIONS = {"position": 3, "pose": 9}
-
-
-def quaternion_matrix(quaternion: Any, name: str = "orientation") -> np.ndarray:
-    """The rotation matrix ``(3, 3)`` (float64) of an xyzw quaternion, normalised first.
-
-    Raises:
-        InputError: not 4 finite numbers, or of norm 0 (no rotation), naming ``name``.
-    """
-    qv = _validate.vector(name, quaternion, 4)
-    scale = float(np.abs(qv).max(initial=0.0))
-    if scale == 0.0:
-        raise _validate.fail(name, "a non-zero xyzw quaternion", qv.tolist())
-    qv = qv / scale  # no overflow in the squares
-    x, y, z, w = qv / np.linalg.norm(qv)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def rotation_6d(rotation: Any) -> np.ndarray:
-    """The continuous 6-D representation (Zhou et al. 2019) of rotation matrices
-    ``(..., 3, 3)``: their first column then their second, ``(..., 6)``."""
-    r = np.asarray(rotation)
-    return np.concatenate([r[..., :, 0], r[..., :, 1]], axis=-1)
-
-
-def pose_condition(positions: Any, rotations: Any) -> np.ndarray:
-    """The raw condition of a pose prior, ``(n, 9)`` float32: the hand positions ``(n, 3)``
-    (world frame) and the 6-D representation of its rotation matrices ``(n, 3, 3)``."""
-    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    return np.concatenate([p, rotation_6d(rotations).reshape(-1, 6)], axis=1).astype(np.float32)
-
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -137,94 +106,6 @@ NATIVE_LOG_PROB_MIN_ROWS = 64
 #: product with 2 columns), above it the Rust step wins (box, 16 elites: 7.2-8.2 s
 #: against 8.1-8.8 s).
 NATIVE_FUSED_MIN_ROWS = 8
-
-
-class StackedMLP(nn.Module):
-    """``J`` MLPs of the same shape evaluated together: net ``j`` takes ``inputs[j]`` inputs
-    (``≤ max(inputs)``), has ``layers`` hidden layers of ``hidden`` LeakyReLU units and
-    ``outputs`` outputs. Weights are stacked ``(J, fan_in, fan_out)`` so that all nets run as
-    one batched matrix product per layer (:meth:`forward_all`, used by the log-likelihood and
-    its gradient) — 6 kernels instead of 42 for the paper's 7 nets, and 12 parameter tensors
-    for the optimiser instead of 84. The first layer's rows beyond a net's own inputs are zero
-    and are always fed zeros, so they get zero gradients and never change.
-    Initialisation as ``nn.Linear`` (uniform in ±1/√fan_in, fan_in the net's own).
-    """
-
-    def __init__(self, inputs: Sequence[int], hidden: int, layers: int, outputs: int) -> None:
-        super().__init__()
-        self.inputs = [int(i) for i in inputs]
-        j = len(self.inputs)
-        sizes = [max(self.inputs)] + [hidden] * layers + [outputs]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        own = torch.tensor(self.inputs, dtype=torch.float32)
-        for k in range(len(sizes) - 1):
-            fan_in = own if k == 0 else torch.full((j,), float(sizes[k]))
-            bound = (1.0 / fan_in.sqrt())[:, None, None]
-            w = (torch.rand(j, sizes[k], sizes[k + 1]) * 2 - 1) * bound
-            if k == 0:
-                rows = torch.arange(sizes[0])[None, :, None]
-                w = w * (rows < own[:, None, None]).float()
-            b = (torch.rand(j, 1, sizes[k + 1]) * 2 - 1) * bound
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(b))
-
-    def forward_all(self, x: Tensor) -> Tensor:
-        """``x`` ``(J, n, max(inputs))`` (zeros beyond each net's inputs) → ``(J, n, outputs)``."""
-        last = len(self.weights) - 1
-        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if k < last:
-                x = nn.functional.leaky_relu(x)
-        return x
-
-    def forward_one(self, j: int, x: Tensor) -> Tensor:
-        """Net ``j`` alone: ``x`` ``(n, inputs[j])`` → ``(n, outputs)``."""
-        last = len(self.weights) - 1
-        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            wj = w[j, : x.shape[1]] if k == 0 else w[j]
-            x = torch.addmm(b[j], x, wj)
-            if k < last:
-                x = nn.functional.leaky_relu(x)
-        return x
-
-    def inference_nets(self, multiple: int = 16) -> list[list[tuple[Tensor, Tensor]]]:
-        """Detached per-net copies of the weights for fast forward passes without autograd
-        (:meth:`forward_into`): net ``j``'s first layer keeps only its own ``inputs[j]`` rows,
-        and the hidden width is zero-padded to a multiple of ``multiple`` (exact: a padded
-        unit is always 0 and feeds nothing; the matrix products run on aligned widths)."""
-        width = self.weights[0].shape[2]
-        padded = -(-width // multiple) * multiple
-        last = len(self.weights) - 1
-        nets = []
-        with torch.no_grad():
-            for j, fan_in in enumerate(self.inputs):
-                layers = []
-                for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-                    wj = w[j, :fan_in] if k == 0 else w[j]
-                    rows = wj.shape[0] if k == 0 else padded
-                    cols = wj.shape[1] if k == last else padded
-                    wp = wj.new_zeros(rows, cols)
-                    wp[: wj.shape[0], : wj.shape[1]] = wj
-                    bp = wj.new_zeros(cols)
-                    bp[: wj.shape[1]] = b[j, 0]
-                    layers.append((wp, bp))
-                nets.append(layers)
-        return nets
-
-    @staticmethod
-    def forward_into(net: list[tuple[Tensor, Tensor]], x: Tensor, scratch: Tensor) -> Tensor:
-        """One net of :meth:`inference_nets` on ``x`` ``(n, fan_in)``, with the hidden
-        activations written into ``scratch`` ``(2, ≥ n, padded width)`` (no allocations but
-        the output's); returns ``(n, outputs)``."""
-        n = x.shape[0]
-        for k, (w, b) in enumerate(net[:-1]):
-            dst = scratch[k % 2, :n]
-            torch.addmm(b, x, w, out=dst)
-            nn.functional.leaky_relu_(dst)
-            x = dst
-        w, b = net[-1]
-        return torch.addmm(b, x, w)
 
 
 class AutoregressiveIK(nn.Module):
@@ -711,67 +592,3 @@ class _NativeLogProb(torch.autograd.Function):
         )
         ctx.tape = None  # the activations are freed once used
         return (None, None, None, *grads)
-
-
-def ik_training_data(
-    robot: UrdfRobot,
-    n: int,
-    seed: int = 0,
-    collision_free: bool = True,
-    condition: str = "position",
-    geometry: str = "capsules",
-) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` pairs ``(q, ee(q))`` with ``q`` uniform within the joint limits and, when
-    ``collision_free``, free of self-collision and of the floor by mace's (conservative)
-    capsule check (``geometry="capsules"``, which the shipped prior was trained with; the
-    default hull check would also keep the configurations whose capsules overlap but
-    whose meshes do not) — no obstacles: the prior's data. The self-collision pairs are the
-    robot's (:attr:`~mace.robots.UrdfRobot.self_collision_pairs`, which leave out the pairs
-    its collision matrix disables); ``geometry="hull"`` checks the capsules' contacts on the
-    convex hulls (as PyBullet and :func:`mace.robots.collision_matrix` do). Returns float32
-    arrays ``(n, dof)`` and ``(n, 3)`` — or, with ``condition="pose"``, ``(n, 9)``: the hand
-    position and the 6-D representation of its orientation (:func:`pose_condition`).
-
-    Raises:
-        InputError: not one configuration of the first batch (at least 1024) is free.
-    """
-    from mace.collision import ArmChecker
-
-    condition = _validate.choice("condition", condition, tuple(CONDITIONS))
-    geometry = _validate.choice("geometry", geometry, ("capsules", "hull"))
-    checker = ArmChecker(
-        robot, floor=collision_free, self_collision=collision_free, geometry=geometry
-    )
-    rng_seed = seed
-    qs, ees, have = [], [], 0
-    while have < n:
-        q = robot.random_configurations(max(2 * (n - have), 1024), seed=rng_seed)
-        rng_seed += 1_000_003
-        collides, ee = checker.check(q)
-        keep = ~collides if collision_free else np.ones(len(q), dtype=bool)
-        if not keep.any() and not have:
-            floor_only = ArmChecker(robot, floor=True, self_collision=False, geometry=geometry)
-            if bool(floor_only.check(q[:256])[0].all()):
-                why = (
-                    "every one touches the floor (z = 0; only the root and the links fixed to "
-                    "it may): does the arm stand on the floor at its base_position? (choose "
-                    "the base with base_link, mace train ik --base-link NAME)"
-                )
-            else:
-                why = "a link pair that always collides is tested (see the collision matrix)"
-            raise InputError(
-                f"robot: {robot.urdf_path}: none of {len(q)} random configurations is free of "
-                f"self-collision and the floor: {why}"
-            )
-        qs.append(q[keep])
-        ees.append(ee[keep])
-        have += int(keep.sum())
-    q_all = np.concatenate(qs)[:n]
-    ee_all = np.concatenate(ees)[:n]
-    if condition == "pose":
-        ee_index = robot.link_index(robot.ee_link)
-        rot = np.empty((len(q_all), 3, 3))
-        for i in range(0, len(q_all), 65536):
-            rot[i : i + 65536] = robot.fk(q_all[i : i + 65536])[:, ee_index, :3, :3]
-        return q_all.astype(np.float32), pose_condition(ee_all, rot)
-    return q_all.astype(np.float32), ee_all.astype(np.float32)
