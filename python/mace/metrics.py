@@ -12,6 +12,7 @@ import torch
 
 from mace import _validate as v
 from mace._arrays import float_array
+from mace._samples import cpu_points, points_of
 from mace.errors import InputError
 from mace.scoring import chamfer_k, knn
 
@@ -30,18 +31,11 @@ __all__ = [
 MAX_CHUNK_BYTES = 128 * 2**20
 
 
-def _points(x: Any) -> torch.Tensor:
-    pts = getattr(x, "points", x)
-    if isinstance(pts, np.ndarray):
-        pts = torch.from_numpy(np.require(pts, np.float32, ["C", "W"]))
-    return torch.as_tensor(pts).detach().to("cpu", torch.float32).contiguous()
-
-
 def diversity(clouds: Any) -> float:
     """Mean pairwise Chamfer distance (k = 1) between the clouds ``(n, N, 3)``: one batched
     call over the n·(n−1)/2 pairs i < j (the symmetric Chamfer is the same both ways); 0 for
     fewer than two clouds."""
-    c = _points(clouds)
+    c = cpu_points(clouds)
     n = c.shape[0]
     if n < 2:
         return 0.0
@@ -52,7 +46,7 @@ def diversity(clouds: Any) -> float:
 def chamfer_to_truth(clouds: Any, truth: Any) -> torch.Tensor:
     """Symmetric Chamfer distance (k = 1, squared distances summed over the points) of each
     cloud ``(n, N, 3)`` to the ground-truth cloud ``(M, 3)``: ``(n,)``."""
-    return torch.as_tensor(chamfer_k(_points(clouds), _points(truth), k=1))
+    return torch.as_tensor(chamfer_k(cpu_points(clouds), cpu_points(truth), k=1))
 
 
 #: The joint-space radius (rad, Euclidean over the joints) of :func:`cluster_leaders`' default.
@@ -93,10 +87,10 @@ def completion_metrics(
     Both are reported ×1000 in the literature (PCN's CD-L1, ShapeNet-55's CD-L2); these are
     the raw values. The nearest neighbours come from the Rust kernel in one batched call each
     way (:func:`mace.scoring.knn`). Returns float64 ``(n,)`` tensors."""
-    x = _points(clouds)
+    x = cpu_points(clouds)
     if x.ndim == 2:
         x = x[None]
-    t = _points(truth)
+    t = cpu_points(truth)
     if x.ndim != 3 or x.shape[-1] != 3 or x.shape[1] == 0:
         raise v.fail("clouds", "(n, N, 3) with N ≥ 1", tuple(x.shape))
     if t.ndim != 2 or t.shape[-1] != 3 or t.shape[0] == 0:
@@ -134,7 +128,7 @@ def completion_metrics(
 
 def _as_tensor(x: Any, name: str) -> torch.Tensor:
     """``x`` (or its ``.points``) as a CPU tensor, float32 or float64 (others → float32)."""
-    arr, _ = float_array(getattr(x, "points", x), name)
+    arr, _ = float_array(points_of(x), name)
     return torch.from_numpy(arr)
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from mace import _validate, data
+from mace._samples import points_numpy, points_of
 from mace.metrics import chamfer_to_truth, diversity
 
 __all__ = [
@@ -219,8 +220,7 @@ def cloud_metrics(scores: Any, points: Any, truth: Any | None) -> dict[str, floa
 def save_clouds(samples: Any, out: Path, ply: int = 8) -> list[str]:
     """Posterior clouds into ``out``: all of them as ``samples.npy`` ``(n, N, 3)`` float32,
     the first ``ply`` as ``sample-000.ply`` … (any point-cloud viewer opens them)."""
-    pts = getattr(samples, "points", samples)
-    arr = torch.as_tensor(pts).detach().cpu().numpy().astype(np.float32)
+    arr = points_numpy(samples, np.float32)
     out.mkdir(parents=True, exist_ok=True)
     np.save(out / "samples.npy", arr)
     files = [str(out / "samples.npy")]
@@ -247,12 +247,12 @@ class CloudDomainMixin:
     def view_samples(self, samples: Any, observation: Any, cap: bool = True) -> dict[str, Any]:
         from mace.view._data import MAX_VIEW_SAMPLES
 
-        points = getattr(samples, "points", samples)
+        points = points_of(samples)
         if cap:
             points = points[:MAX_VIEW_SAMPLES]
         return {"samples": points, "scores": self.task(observation).score(points)}  # type: ignore[attr-defined]
 
     def population_metrics(self, population: Any, observation: Any) -> dict[str, float]:
         row = super().population_metrics(population, observation)  # type: ignore[misc]
-        row["pop. diversity"] = diversity(getattr(population, "points", population)[:16])
+        row["pop. diversity"] = diversity(points_of(population)[:16])
         return row

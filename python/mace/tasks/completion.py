@@ -35,6 +35,7 @@ import torch
 from torch import Tensor
 
 from mace import _validate
+from mace._samples import points_of
 from mace.data.boxes import Plane, random_cut
 from mace.scoring import chamfer_k
 
@@ -50,7 +51,7 @@ def _native(a: np.ndarray, name: str) -> np.ndarray:
 
 def _as_points(x: Any) -> Tensor:
     """The (n, N, 3) points of a raw tensor / array or of an object with ``.points``."""
-    pts = getattr(x, "points", x)
+    pts = points_of(x)
     if isinstance(pts, np.ndarray):
         pts = torch.from_numpy(_native(pts, "x"))
     if not isinstance(pts, Tensor):
@@ -184,7 +185,7 @@ class CompletionTask:
         optional per-task diversity figure of :class:`mace.Task`."""
         from mace.metrics import diversity
 
-        return diversity(getattr(x, "points", x))
+        return diversity(points_of(x))
 
     def __repr__(self) -> str:
         side = "one-sided" if self.one_sided else "symmetric"

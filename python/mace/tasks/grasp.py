@@ -41,6 +41,7 @@ from torch import Tensor
 from mace import _validate
 from mace._arrays import float_array
 from mace._fingers import DEFAULT_FINGERS, OOD_FINGERS, finger_layout
+from mace._samples import points_of
 from mace.scoring import finger_contacts, finger_contacts_mesh
 
 if TYPE_CHECKING:
@@ -60,7 +61,7 @@ def _mesh_arrays(gt: Any) -> tuple[np.ndarray, np.ndarray] | None:
 
 def _as_points(x: Any) -> Tensor | np.ndarray:
     """The (n, N, 3) points of a raw tensor / array or of an object with ``.points``."""
-    pts = getattr(x, "points", x)
+    pts = points_of(x)
     if not isinstance(pts, (Tensor, np.ndarray)):
         raise _validate.fail(
             "x", "a tensor or array (n, N, 3) or an object with .points", type(x).__name__
@@ -243,7 +244,7 @@ class GraspTask:
         else:
             s = torch.exp(-self.tau * total)
         s = s.to(torch.float32)
-        pts = getattr(x, "points", x)
+        pts = points_of(x)
         if isinstance(pts, Tensor) and pts.device.type != "cpu":
             s = s.to(pts.device)
         return s
@@ -255,7 +256,7 @@ class GraspTask:
         optional per-task diversity figure of :class:`mace.Task`."""
         from mace.metrics import diversity
 
-        return diversity(getattr(x, "points", x))
+        return diversity(points_of(x))
 
     def __repr__(self) -> str:
         return (

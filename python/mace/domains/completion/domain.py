@@ -34,6 +34,7 @@ import numpy as np
 
 from mace import _validate as v
 from mace import data, plots, priors, tasks
+from mace._samples import points_of
 from mace.data.io import LargeCloudWarning, subsample
 from mace.domains import _objects
 from mace.domains._base import Domain, Observation, Run, file_part
@@ -376,7 +377,7 @@ class CompletionDomain(CloudDomainMixin, Domain):
         return seeded_sample(model, self.draws, seed)
 
     def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
-        points = getattr(samples, "points", samples)
+        points = points_of(samples)
         return cloud_metrics(self.task(observation).score(samples), points, observation.truth)
 
     def describe(self, observation: Observation, schedule: Schedule) -> str:

@@ -30,6 +30,7 @@ import torch
 
 from mace import _validate as v
 from mace import baselines, data, plots, priors, tasks
+from mace._samples import points_of
 from mace.domains import _objects
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import (
@@ -247,7 +248,7 @@ class GraspDomain(CloudDomainMixin, Domain):
         return seeded_sample(model, self.draws, seed)
 
     def sample_metrics(self, samples: Any, observation: Observation) -> dict[str, float]:
-        points = getattr(samples, "points", samples)
+        points = points_of(samples)
         return cloud_metrics(self.task(observation).score(points), points, observation.truth)
 
     def baseline(
@@ -301,7 +302,7 @@ class GraspDomain(CloudDomainMixin, Domain):
             files.append(plots.save(fig, out / f"{names.get(m, f'posterior-{file_part(m)}')}.png"))
         for m, pop, level in self.populations(runs):
             fig, _ = plots.plot_clouds(
-                getattr(pop, "points", pop),
+                points_of(pop),
                 fingers=fingers,
                 suptitle=f"{self.label(m)} population, {o.group}: 8 of {len(pop)} samples of "
                 f"the prior given score ≥ {level:.3g}",

@@ -54,6 +54,7 @@ import torch
 
 from mace import _validate as v
 from mace import baselines, metrics, plots, priors
+from mace._samples import float64_numpy
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import count_arg, observation_seed, real_arg
 from mace.schedule import Schedule
@@ -466,7 +467,7 @@ class ReachDomain(Domain):
         """The population's size and mean score, the fraction within ``tol`` (1 mm) and the
         number of distinct joint-space clusters it covers (:func:`clusters`)."""
         row = super().population_metrics(population, observation)
-        q = np.asarray(torch.as_tensor(population).detach().cpu().double())
+        q = float64_numpy(population)
         task = self.task(observation)
         a = self._answers(q[None], task)
         ok = a["free"][0] & (a["dist"][0] <= self.tol)
@@ -594,7 +595,7 @@ class ReachDomain(Domain):
             )
             files.append(plots.save(fig, out / f"{prefix}{name}_render.png"))
         for m, pop, _level in self.populations(runs):
-            q = np.asarray(torch.as_tensor(pop).detach().cpu().double())
+            q = float64_numpy(pop)
             lead = _cluster_leaders(q)[:4]
             title = (
                 f"{sc.name}: {self.label(m)} population — {len(lead)} of its "
@@ -620,7 +621,7 @@ class ReachDomain(Domain):
     ) -> dict[str, Any] | None:
         from mace.view._data import MAX_VIEW_CONFIGURATIONS
 
-        q = np.asarray(torch.as_tensor(samples).detach().cpu().double())
+        q = float64_numpy(samples)
         if q.ndim < 2:
             return None
         flat = q.reshape(-1, q.shape[-1])
