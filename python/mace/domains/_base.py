@@ -574,74 +574,12 @@ class Domain:
     #: ``"chamfer"`` for clouds, ``"euclidean"`` for vectors (e.g. joint configurations).
     sample_distance: ClassVar[str] = "euclidean"
 
-    def reference(
-        self,
-        observation: Observation,
-        level: float,
-        draws: int = 200_000,
-        *,
-        batch: int = 4096,
-        seed: int = 0,
-        max_accepted: int | None = None,
-        progress: bool = False,
-        strict: bool = True,
-    ) -> Reference:
-        """Exact samples of the prior conditioned on the event ``score ≥ level``, by
-        rejection: ``draws`` samples of ``self.prior(observation)`` in batches of ``batch``
-        (from one ``torch.Generator`` seeded ``seed``), scored by
-        ``self.task(observation).score``; only the accepted ones are kept (the draws are
-        never held in memory together).
-
-        Args:
-            observation: the observation whose task scores the draws.
-            level: the event's score threshold, in [0, 1].
-            draws: prior draws in all.
-            batch: draws per batch (a batch of 4096 clouds of 2048 points is 100 MB).
-            seed: seed of the generator.
-            max_accepted: stop once this many are accepted (then ``draws`` of the result
-                counts the draws up to the last one kept).
-            progress: show a progress bar.
-            strict: refuse a rare event — fewer than ``1e-3·draws`` accepted, too few for
-                a reference — with an :class:`~mace.InputError`; ``False`` returns anyway.
-
-        Returns:
-            A :class:`Reference`: the accepted samples in the domain's sample form (a
-            :class:`~mace.models.LatentSamples` draw for the cloud domains, ``(k, dof)``
-            configurations for reach), their scores, the acceptance counts and probability.
-        """
-        return _reference.draw_reference(
-            self,
-            observation,
-            level,
-            draws,
-            batch=batch,
-            seed=seed,
-            max_accepted=max_accepted,
-            progress=progress,
-            strict=strict,
-        )
-
-    def energy_distance(self, a: Any, b: Any, n: int = 48, seed: int = 0) -> float:
-        """Energy distance (:func:`mace.metrics.energy_distance`, in :attr:`sample_distance`)
-        between up to ``n`` samples of ``a`` and of ``b`` — random subsets drawn with one
-        generator seeded ``seed`` (first a's, then b's) where they hold more.
-
-        ``a`` and ``b`` are samples in the domain's form (clouds, a
-        :class:`~mace.models.LatentSamples` draw, configurations; a reach draw
-        ``(batches, n, dof)`` counts as batches·n configurations) or a :class:`Reference` each.
-        """
-        return _reference.energy_distance(self, a, b, n, seed)
-
-    def noise_floor(self, reference: Any, n: int = 48, seed: int = 0) -> float:
-        """The energy distance between two disjoint random subsets of ``n`` samples of
-        ``reference`` (a :class:`Reference` or samples; needs ≥ 2·n of them): what
-        :meth:`energy_distance` at this ``n`` gives for samples of the very same
-        distribution, so the floor below which a method cannot be told from the reference."""
-        return _reference.noise_floor(self, reference, n, seed)
-
-    def _reference_samples(self, x: Any, name: str) -> Any:
-        """Samples of a :class:`Reference` or samples; vectors ``(..., D)`` become rows."""
-        return _reference.reference_samples(self, x, name)
+    # The methods are the functions of mace.domains._reference (the domain is their first
+    # argument, so they bind as methods).
+    reference = _reference.draw_reference
+    energy_distance = _reference.energy_distance
+    noise_floor = _reference.noise_floor
+    _reference_samples = _reference.reference_samples
 
 
 def _reference_unit(domain: Domain, item: tuple[Observation, int, int]) -> Any:

@@ -69,7 +69,29 @@ def draw_reference(
     progress: bool = False,
     strict: bool = True,
 ) -> Reference:
-    """:meth:`Domain.reference <mace.domains.Domain.reference>` of ``domain`` (see there)."""
+    """Exact samples of the prior conditioned on the event ``score ≥ level``, by
+    rejection: ``draws`` samples of ``self.prior(observation)`` in batches of ``batch``
+    (from one ``torch.Generator`` seeded ``seed``), scored by
+    ``self.task(observation).score``; only the accepted ones are kept (the draws are
+    never held in memory together).
+
+    Args:
+        observation: the observation whose task scores the draws.
+        level: the event's score threshold, in [0, 1].
+        draws: prior draws in all.
+        batch: draws per batch (a batch of 4096 clouds of 2048 points is 100 MB).
+        seed: seed of the generator.
+        max_accepted: stop once this many are accepted (then ``draws`` of the result
+            counts the draws up to the last one kept).
+        progress: show a progress bar.
+        strict: refuse a rare event — fewer than ``1e-3·draws`` accepted, too few for
+            a reference — with an :class:`~mace.InputError`; ``False`` returns anyway.
+
+    Returns:
+        A :class:`Reference`: the accepted samples in the domain's sample form (a
+        :class:`~mace.models.LatentSamples` draw for the cloud domains, ``(k, dof)``
+        configurations for reach), their scores, the acceptance counts and probability.
+    """
     from tqdm.auto import tqdm
 
     level = v.real_in("level", level, 0.0, 1.0)
@@ -134,7 +156,14 @@ def draw_reference(
 
 
 def energy_distance(domain: Domain, a: Any, b: Any, n: int = 48, seed: int = 0) -> float:
-    """:meth:`Domain.energy_distance <mace.domains.Domain.energy_distance>` (see there)."""
+    """Energy distance (:func:`mace.metrics.energy_distance`, in :attr:`Domain.sample_distance`)
+    between up to ``n`` samples of ``a`` and of ``b`` — random subsets drawn with one
+    generator seeded ``seed`` (first a's, then b's) where they hold more.
+
+    ``a`` and ``b`` are samples in the domain's form (clouds, a
+    :class:`~mace.models.LatentSamples` draw, configurations; a reach draw
+    ``(batches, n, dof)`` counts as batches·n configurations) or a :class:`Reference` each.
+    """
     n = v.int_at_least("n", n, 2)
     gen = torch.Generator().manual_seed(v.seed("seed", seed))
     x, y = domain._reference_samples(a, "a"), domain._reference_samples(b, "b")
@@ -144,7 +173,10 @@ def energy_distance(domain: Domain, a: Any, b: Any, n: int = 48, seed: int = 0) 
 
 
 def noise_floor(domain: Domain, reference: Any, n: int = 48, seed: int = 0) -> float:
-    """:meth:`Domain.noise_floor <mace.domains.Domain.noise_floor>` (see there)."""
+    """The energy distance between two disjoint random subsets of ``n`` samples of
+    ``reference`` (a :class:`Reference` or samples; needs ≥ 2·n of them): what
+    :func:`energy_distance` at this ``n`` gives for samples of the very same
+    distribution, so the floor below which a method cannot be told from the reference."""
     n = v.int_at_least("n", n, 2)
     gen = torch.Generator().manual_seed(v.seed("seed", seed))
     x = domain._reference_samples(reference, "reference")
