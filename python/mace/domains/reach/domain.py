@@ -207,45 +207,27 @@ class ReachDomain(Domain):
             default=None,
             help=f"pose scenes: success angle, degrees (default {self.angle_tol:g})",
         )
-        parser.add_argument(
-            "--batches",
-            type=count_arg(1, MAX_COUNTS["batches"]),
-            default=None,
-            help=f"evaluation batches (default {self.batches}, at most {MAX_COUNTS['batches']})",
-        )
-        parser.add_argument(
-            "--batch-size",
-            type=count_arg(1, MAX_COUNTS["batch_size"]),
-            default=None,
-            help=f"configurations per batch (default {self.batch_size}, at most "
-            f"{MAX_COUNTS['batch_size']}; batches x batch size at most {MAX_DRAWN})",
-        )
-        parser.add_argument(
-            "--restarts",
-            type=count_arg(1, MAX_COUNTS["restarts"]),
-            default=None,
-            help=f"numerical solver restarts (default {self.restarts}, at most "
-            f"{MAX_COUNTS['restarts']})",
-        )
-        parser.add_argument(
-            "--refine-starts",
-            type=count_arg(1, MAX_COUNTS["refine_starts"]),
-            default=None,
-            help=f"starts of the refinement (default {self.refine_starts}, at most "
-            f"{MAX_COUNTS['refine_starts']})",
-        )
+        counts = {
+            "batches": "evaluation batches",
+            "batch_size": "configurations per batch",
+            "restarts": "numerical solver restarts",
+            "refine_starts": "starts of the refinement",
+            "mace_restarts": "independent MACE tunings, the best kept",
+        }
+        for name, what in counts.items():
+            top = MAX_COUNTS[name]
+            more = f"; batches x batch size at most {MAX_DRAWN}" if name == "batch_size" else ""
+            parser.add_argument(
+                "--" + name.replace("_", "-"),
+                type=count_arg(1, top),
+                default=None,
+                help=f"{what} (default {getattr(self, name)}, at most {top}{more})",
+            )
         parser.add_argument(
             "--tol",
             type=real_arg(0.0, lo_open=True),
             default=None,
             help=f"solver tolerance, m (default {self.tol:g})",
-        )
-        parser.add_argument(
-            "--mace-restarts",
-            type=count_arg(1, MAX_COUNTS["mace_restarts"]),
-            default=None,
-            help=f"independent MACE tunings, the best kept (default {self.mace_restarts}, at "
-            f"most {MAX_COUNTS['mace_restarts']})",
         )
         parser.add_argument(
             "--threads",
