@@ -3,7 +3,7 @@ hostile until checked (size bounds, plain names, SHA-256), torch files read with
 ``weights_only=True`` from bytes already read, and torch files that carry a content digest.
 
 :mod:`mace.inference.saves` (the format of :meth:`mace.TuneResult.save`), the campaign
-checkpoints, the training checkpoints (:mod:`mace._trainloop`) and the weights files
+checkpoints, the training checkpoints (:mod:`mace.training.loop`) and the weights files
 (:mod:`mace._weights`) are written and read through it. It imports nothing of mace's above
 :mod:`mace._files` and :mod:`mace.errors`.
 """

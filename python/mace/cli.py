@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import functools
 import importlib
 import shutil
 import sys
@@ -25,17 +26,11 @@ from mace.domains._base import claimed_output, prepare_json
 from mace.domains._common import MAX_SEED, count_arg, real_arg, seed_arg
 from mace.errors import InputError
 
-#: ``mace train`` names, each the trainer of a domain's shipped prior (or baseline), and
-#: ``shapes``, a prior from the user's folder (:mod:`mace.shape_training`).
-_TRAIN = {
-    "boxes": "completion",
-    "airplanes": "grasp",
-    "airplanes-cvae": "grasp",
-    "panda-ik": "reach",
-    "panda-pose": "reach",
-    "ik": "reach",
-    "shapes": "mace.shape_training",
-}
+#: The domains whose shipped priors (or baselines) ``mace train`` reproduces, each command a
+#: :class:`mace.training.registry.Trainer` of ``mace.domains.<domain>.train.TRAINERS``; the
+#: library's own commands follow (:data:`mace.training.registry.TRAINERS`: ``shapes``, a
+#: prior from the user's folder).
+_TRAIN_DOMAINS = ("completion", "grasp", "reach")
 
 #: Domains whose ``--prior PATH`` (a point-cloud prior's file, ``mace train shapes``'
 #: ``OUT/shapes.pt``) the command line adds; the reach domain adds its own.
@@ -103,21 +98,23 @@ _TRAIN_CHOICES = {
 }
 
 
-def _trainer(name: str) -> Any:
-    if name == "shapes":  # the library's trainer of a user's folder, not a domain's prior
-        from mace import shape_training as st
-        from mace.domains._common import Trainer
+@functools.cache
+def _trainers() -> dict[str, Any]:
+    """The ``mace train`` commands, by name, in the order ``mace train --help`` lists them
+    (:func:`mace.training.registry.commands`)."""
+    registry = _train_registry()
+    groups = [importlib.import_module(f"mace.domains.{d}.train").TRAINERS for d in _TRAIN_DOMAINS]
+    return registry.commands(*groups, registry.TRAINERS)
 
-        return Trainer(
-            name="shapes",
-            help=st.HELP,
-            description=st.DESCRIPTION,
-            config=st.SHAPES,
-            train=st.train_shapes,
-            summary=st.shapes_summary,
-            zero_is_none=("encoder_points",),
-        )
-    return importlib.import_module(f"mace.domains.{_TRAIN[name]}.train").TRAINERS[name]
+
+def _train_registry() -> Any:
+    from mace.training import registry
+
+    return registry
+
+
+def _trainer(name: str) -> Any:
+    return _trainers()[name]
 
 
 def _flag(name: str) -> str:
@@ -645,10 +642,13 @@ def build_parser() -> argparse.ArgumentParser:
     for name in domains.names():
         _add_domain_commands(*subs, name)
     train = sub.add_parser(
-        "train", help="reproduce a shipped prior, or train an IK prior for any arm (train ik)"
+        "train",
+        help="reproduce a shipped prior, or train an IK prior for any arm (train ik)",
+        description=_train_registry().overview(_trainers()),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     train_sub = train.add_subparsers(dest="prior", required=True)
-    for name in _TRAIN:
+    for name in _trainers():
         _add_train(train_sub, name)
     _add_view_command(sub)
     return parser

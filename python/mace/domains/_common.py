@@ -7,7 +7,6 @@ import contextlib
 import math
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,18 +21,15 @@ __all__ = [
     "MAX_SEED",
     "OBSERVATION_STREAM",
     "CloudDomainMixin",
-    "Trainer",
     "cloud_metrics",
     "count_arg",
     "real_arg",
     "seed_arg",
-    "ik_summary",
     "observation_rngs",
     "observation_seed",
     "observation_sequence",
     "save_clouds",
     "seeded_sample",
-    "vae_summary",
 ]
 
 
@@ -146,6 +142,17 @@ def real_arg(lo: float = -math.inf, *, lo_open: bool = False) -> Callable[[str],
     return parse
 
 
+def __getattr__(name: str) -> Any:
+    """``Trainer``, ``vae_summary`` and ``ik_summary``: moved to :mod:`mace.training`
+    (its registry and trainers); read from there for old imports."""
+    where = {"Trainer": "registry", "vae_summary": "vae", "ik_summary": "ik"}
+    if name in where:
+        import importlib
+
+        return getattr(importlib.import_module(f"mace.training.{where[name]}"), name)
+    raise AttributeError(f"module 'mace.domains._common' has no attribute {name!r}")
+
+
 def seeded_sample(model: Any, n: int, seed: int | torch.Generator) -> Any:
     """``model.sample(n)`` from a generator seeded with ``seed`` (or the given generator),
     without touching torch's global RNG. Models whose ``sample`` takes no ``generator``
@@ -159,49 +166,6 @@ def seeded_sample(model: Any, n: int, seed: int | torch.Generator) -> Any:
                 stack.enter_context(torch.random.fork_rng(devices=[]))
                 torch.manual_seed(int(gen.initial_seed()))
                 return model.sample(n)
-
-
-@dataclass(frozen=True)
-class Trainer:
-    """A ``mace train <name>`` command: the shipped prior's settings and how to train it.
-
-    Attributes:
-        name: the prior's name (and of its weights file, ``<name>.pt``).
-        help, description: the CLI's short and long help.
-        config: the shipped settings (a dataclass instance; every int / float / str / bool
-            field becomes a ``--field-name`` option).
-        train: ``train(config, out_dir, resume=..., progress=...) -> result``.
-        summary: one line about the result (iterations, time, final loss, held-out figure).
-    """
-
-    name: str
-    help: str
-    description: str
-    config: Any
-    train: Callable[..., Any]
-    summary: Callable[[Any], str]
-    #: Options where 0 on the command line means None (e.g. "all points").
-    zero_is_none: tuple[str, ...] = ()
-
-
-def vae_summary(result: Any) -> str:
-    """The closing line of ``mace train`` for a point-cloud VAE (or the CVAE)."""
-    n = max(len(result.history), 1)
-    return (
-        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
-        f"{result.train_time_s / n:.3f} s/it, final loss {result.final_loss:.4f}, "
-        f"held-out Chamfer {result.heldout_chamfer}"
-    )
-
-
-def ik_summary(result: Any) -> str:
-    """The closing line of ``mace train panda-ik``."""
-    n = max(len(result.history), 1)
-    return (
-        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
-        f"{result.train_time_s / n:.3f} s/it, final nll {result.final_loss:.4f}, "
-        f"held-out log-likelihood {result.heldout_log_likelihood}"
-    )
 
 
 def cloud_metrics(scores: Any, points: Any, truth: Any | None) -> dict[str, float]:

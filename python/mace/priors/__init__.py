@@ -327,8 +327,8 @@ def robot(model: Any, urdf: Any = None, base_position: Any = None) -> Any:
         FormatError: the model's metadata lacks a field or has one of the wrong type.
     """
     from mace import _validate as v
-    from mace.ik_training import pybullet_data_dir, resolve_urdf, urdf_digest
     from mace.robots import BASE_POSITION, Panda, UrdfRobot
+    from mace.training.ik import pybullet_data_dir, resolve_urdf, urdf_digest
 
     metadata = getattr(model, "metadata", None)
     if not isinstance(metadata, dict):

@@ -2,15 +2,15 @@
 
 The seed's settings (appendix C): 10K boxes of 2048 points, latent 128, σ_z = 1, β_rec = 1,
 β_KL = 0.1, Adam 2e-4, batch 64, z rotations in [−π, π]; here 8368 iterations with 256
-encoder points per cloud (see ``mace.training`` and ``scripts/boxes_training.md``).
+encoder points per cloud (see ``mace.training.vae`` and ``scripts/boxes_training.md``).
 """
 
 from __future__ import annotations
 
 import math
 
-from mace.domains._common import Trainer, vae_summary
-from mace.training import BOXES_ITERATIONS, TrainConfig, train_vae
+from mace.training.registry import Trainer
+from mace.training.vae import BOXES_ITERATIONS, TrainConfig, train_vae, vae_summary
 
 __all__ = ["BOXES", "TRAINERS"]
 

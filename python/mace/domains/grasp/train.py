@@ -14,8 +14,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from mace.domains._common import Trainer, vae_summary
-from mace.training import TrainConfig, train_vae
+from mace.training.registry import Trainer
+from mace.training.vae import TrainConfig, train_vae, vae_summary
 
 __all__ = ["AIRPLANES", "AIRPLANES_CVAE", "TRAINERS"]
 

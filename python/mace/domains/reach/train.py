@@ -3,7 +3,7 @@ kinematics priors.
 
 Per joint a 2-component Gaussian mixture from a 5 × 200 LeakyReLU MLP (appendix B), trained
 by maximum likelihood on ``(q, ee(q))`` pairs with ``q`` uniform within the arm's limits,
-self- and floor-collision-free (see ``mace.ik_training``, ``scripts/panda_ik_training.md``,
+self- and floor-collision-free (see ``mace.training.ik``, ``scripts/panda_ik_training.md``,
 ``scripts/panda_pose_training.md`` and ``scripts/kuka_ik_training.md``).
 
 * ``panda-ik``: the Panda, conditioned on the hand position (the paper's prior);
@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from mace.domains._common import Trainer, ik_summary
-from mace.ik_training import IKTrainConfig, train_ik
+from mace.training.ik import IKTrainConfig, ik_summary, train_ik
+from mace.training.registry import Trainer
 
 __all__ = ["ANY_ARM", "PANDA_IK", "PANDA_POSE", "TRAINERS"]
 

@@ -1,4 +1,6 @@
-"""Training of the point-cloud VAE priors (``mace train boxes``), with checkpoint / resume.
+"""The point-cloud VAE trainer (and the contact CVAE baseline's): ``mace train boxes``,
+``airplanes``, ``airplanes-cvae`` and, on a user's folder, ``shapes`` (:mod:`mace.training.shapes`),
+over the one loop of :mod:`mace.training.loop` (checkpoints, resume, SIGTERM).
 
 The completion-domain prior follows the seed (appendix, point-cloud completion): 10K procedural
 boxes of 2048 points, latent 128, σ_z = 1, β_rec = 1, β_KL = 0.1, Adam 2e-4, batch 64, random
@@ -43,16 +45,16 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from mace import _validate
-from mace._trainloop import RunState, finish, prepare_run, run_loop
 from mace.data import airplanes, boxes
 from mace.errors import InputError
 from mace.models.cvae import ContactCVAE, CVAELoss
 from mace.models.vae import PointCloudVAE, VAELoss, chamfer_distance
+from mace.training.loop import RunState, finish, prepare_run, run_loop
 
 #: Iterations of the shipped "boxes" prior (fits in about an hour on 2 CPU cores).
 BOXES_ITERATIONS = 8368
 #: The datasets :func:`train_vae` generates (``dataset="folder"``: the clouds the caller
-#: passes as ``data`` and ``heldout``, ``mace train shapes``, :mod:`mace.shape_training`).
+#: passes as ``data`` and ``heldout``, ``mace train shapes``, :mod:`mace.training.shapes`).
 DATASETS = ("boxes", "airplanes")
 
 #: Config fields that must match for ``resume`` to continue a run.
@@ -467,6 +469,16 @@ def train_vae(
     return result
 
 
+def vae_summary(result: Any) -> str:
+    """The closing line of ``mace train`` for a point-cloud VAE (or the CVAE)."""
+    n = max(len(result.history), 1)
+    return (
+        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
+        f"{result.train_time_s / n:.3f} s/it, final loss {result.final_loss:.4f}, "
+        f"held-out Chamfer {result.heldout_chamfer}"
+    )
+
+
 __all__ = [
     "BOXES_ITERATIONS",
     "DATASETS",
@@ -477,4 +489,5 @@ __all__ = [
     "random_point_subset",
     "rotate_z",
     "train_vae",
+    "vae_summary",
 ]
