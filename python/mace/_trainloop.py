@@ -6,15 +6,7 @@ from __future__ import annotations
 import sys
 
 from mace.training import loop as _module
-from mace.training.loop import (
-    RunState,
-    catch_sigterm,
-    finish,
-    prepare_run,
-    run_loop,
-    save_atomically,
-)
-
-__all__ = ["RunState", "catch_sigterm", "finish", "prepare_run", "run_loop", "save_atomically"]
+from mace.training.loop import *  # noqa: F403
+from mace.training.loop import __all__  # noqa: F401
 
 sys.modules[__name__] = _module

@@ -6,44 +6,7 @@ from __future__ import annotations
 import sys
 
 from mace.training import ik as _module
-from mace.training.ik import (
-    MATRIX_FILE,
-    MIN_COLLISION_SAMPLES,
-    IKTrainConfig,
-    IKTrainResult,
-    build_robot,
-    data_geometry,
-    heldout_log_likelihood,
-    ik_summary,
-    learning_rate,
-    matrix_dict,
-    prior_metadata,
-    pybullet_data_dir,
-    pybullet_data_relative,
-    resolve_urdf,
-    robot_metadata,
-    train_ik,
-    urdf_digest,
-)
-
-__all__ = [
-    "MATRIX_FILE",
-    "MIN_COLLISION_SAMPLES",
-    "IKTrainConfig",
-    "IKTrainResult",
-    "build_robot",
-    "data_geometry",
-    "heldout_log_likelihood",
-    "ik_summary",
-    "learning_rate",
-    "matrix_dict",
-    "prior_metadata",
-    "pybullet_data_dir",
-    "pybullet_data_relative",
-    "resolve_urdf",
-    "robot_metadata",
-    "train_ik",
-    "urdf_digest",
-]
+from mace.training.ik import *  # noqa: F403
+from mace.training.ik import __all__  # noqa: F401
 
 sys.modules[__name__] = _module

@@ -6,26 +6,7 @@ from __future__ import annotations
 import sys
 
 from mace.training import shapes as _module
-from mace.training.shapes import (
-    DESCRIPTION,
-    HELP,
-    SHAPES,
-    SHAPES_ITERATIONS,
-    ShapesConfig,
-    ShapesResult,
-    shapes_summary,
-    train_shapes,
-)
-
-__all__ = [
-    "DESCRIPTION",
-    "HELP",
-    "SHAPES",
-    "SHAPES_ITERATIONS",
-    "ShapesConfig",
-    "ShapesResult",
-    "shapes_summary",
-    "train_shapes",
-]
+from mace.training.shapes import *  # noqa: F403
+from mace.training.shapes import __all__  # noqa: F401
 
 sys.modules[__name__] = _module

@@ -33,66 +33,12 @@ import types
 from typing import Any
 
 from mace.training import vae as _vae
-from mace.training.vae import (
-    BOXES_ITERATIONS,
-    DATASETS,
-    TrainConfig,
-    TrainResult,
-    heldout_chamfer,
-    heldout_chamfer_cvae,
-    random_point_subset,
-    rotate_z,
-    train_vae,
-    vae_summary,
-)
+from mace.training.vae import *  # noqa: F403  (the VAE trainer's names, as before the package)
 
-#: Names of the other modules, imported on first use (``mace.training.train_ik``).
-_LAZY = {
-    **dict.fromkeys(
-        ("RunState", "catch_sigterm", "finish", "prepare_run", "run_loop", "save_atomically"),
-        "loop",
-    ),
-    **dict.fromkeys(
-        (
-            "MIN_COLLISION_SAMPLES",
-            "IKTrainConfig",
-            "IKTrainResult",
-            "build_robot",
-            "heldout_log_likelihood",
-            "ik_summary",
-            "learning_rate",
-            "matrix_dict",
-            "prior_metadata",
-            "pybullet_data_relative",
-            "resolve_urdf",
-            "robot_metadata",
-            "train_ik",
-            "urdf_digest",
-        ),
-        "ik",
-    ),
-    **dict.fromkeys(
-        ("SHAPES", "ShapesConfig", "ShapesResult", "shapes_summary", "train_shapes"), "shapes"
-    ),
-    **dict.fromkeys(
-        ("FAMILIES", "TRAINERS", "Family", "Trainer", "commands", "family", "family_of"),
-        "registry",
-    ),
-}
+__all__ = list(_vae.__all__)
 
-__all__ = [
-    "BOXES_ITERATIONS",
-    "DATASETS",
-    "TrainConfig",
-    "TrainResult",
-    "heldout_chamfer",
-    "heldout_chamfer_cvae",
-    "random_point_subset",
-    "rotate_z",
-    "train_vae",
-    "vae_summary",
-]
-
+#: The modules whose public names (``__all__``) are read from here on first use.
+_LAZY = ("loop", "ik", "shapes", "registry")
 
 #: The package's submodules (their names are never forwarded to the VAE trainer's module).
 _SUBMODULES = frozenset({"ik", "loop", "registry", "shapes", "vae"})
@@ -103,17 +49,21 @@ def _forwarded(name: str) -> bool:
 
 
 def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f"mace.training.{_LAZY[name]}"), name)
-        globals()[name] = value
-        return value
     if _forwarded(name):  # the VAE trainer's other names (mace.training was its module)
         return getattr(_vae, name)
+    if not name.startswith("__"):
+        for stem in _LAZY:  # the other modules' names (mace.training.train_ik)
+            module = importlib.import_module(f"mace.training.{stem}")
+            if name in module.__all__:
+                value = getattr(module, name)
+                globals()[name] = value
+                return value
     raise AttributeError(f"module 'mace.training' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+    lazy = [n for s in _LAZY for n in importlib.import_module(f"mace.training.{s}").__all__]
+    return sorted({*globals(), *lazy})
 
 
 class _Package(types.ModuleType):

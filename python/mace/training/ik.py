@@ -53,7 +53,7 @@ from mace import _validate
 from mace.errors import InputError
 from mace.models.autoregressive import CONDITIONS, AutoregressiveIK, ik_training_data
 from mace.robots import Panda, UrdfRobot
-from mace.training.loop import RunState, finish, prepare_run, run_loop
+from mace.training.loop import RunState, done_line, finish, prepare_run, run_loop
 
 #: Config fields that must match for ``resume`` to continue a run.
 _RESUME_FIELDS = (
@@ -578,11 +578,11 @@ def train_ik(
 
 def ik_summary(result: Any) -> str:
     """The closing line of ``mace train panda-ik`` (and of every IK prior's training)."""
-    n = max(len(result.history), 1)
-    return (
-        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
-        f"{result.train_time_s / n:.3f} s/it, final nll {result.final_loss:.4f}, "
-        f"held-out log-likelihood {result.heldout_log_likelihood}"
+    return done_line(
+        result.history,
+        result.train_time_s,
+        f"final nll {result.final_loss:.4f}",
+        f"held-out log-likelihood {result.heldout_log_likelihood}",
     )
 
 

@@ -18,6 +18,16 @@ from tqdm.auto import tqdm
 
 from mace.errors import FormatError, InputError
 
+__all__ = [
+    "RunState",
+    "catch_sigterm",
+    "done_line",
+    "finish",
+    "prepare_run",
+    "run_loop",
+    "save_atomically",
+]
+
 
 def prepare_run(threads: int | None, out_dir: str | Path | None) -> tuple[Path | None, Path | None]:
     """Set torch's thread count (None: leave it), create ``out_dir``; returns it and the
@@ -283,3 +293,13 @@ def finish(
     if export is not None:
         path = export(out)
         say(f"exported {what} to {path} ({path.stat().st_size / 1e6:.2f} MB)")
+
+
+def done_line(history: list[dict[str, float]], train_time_s: float, *figures: str) -> str:
+    """The closing line of ``mace train``: ``done: N iterations, M min, S s/it``, then the
+    ``figures`` (e.g. ``final loss 3.5412``, ``held-out Chamfer 2.0``)."""
+    n = max(len(history), 1)
+    head = (
+        f"done: {len(history)} iterations, {train_time_s / 60:.1f} min, {train_time_s / n:.3f} s/it"
+    )
+    return ", ".join([head, *figures])

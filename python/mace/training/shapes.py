@@ -39,7 +39,7 @@ import torch
 
 from mace import _validate as v
 from mace.data import folder as shape_folder
-from mace.training.vae import TrainConfig, TrainResult, train_vae
+from mace.training.vae import TrainConfig, TrainResult, train_vae, vae_summary
 
 __all__ = ["SHAPES", "ShapesConfig", "ShapesResult", "shapes_summary", "train_shapes"]
 
@@ -250,13 +250,8 @@ def train_shapes(
 
 def shapes_summary(result: Any) -> str:
     """The closing line of ``mace train shapes``."""
-    n = max(len(result.history), 1)
     skipped = len(getattr(result, "skipped", []))
-    return (
-        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
-        f"{result.train_time_s / n:.3f} s/it, final loss {result.final_loss:.4f}, "
-        f"held-out Chamfer {result.heldout_chamfer}, {skipped} file(s) skipped"
-    )
+    return f"{vae_summary(result)}, {skipped} file(s) skipped"
 
 
 #: ``mace train shapes``' short and long help.

@@ -49,7 +49,7 @@ from mace.data import airplanes, boxes
 from mace.errors import InputError
 from mace.models.cvae import ContactCVAE, CVAELoss
 from mace.models.vae import PointCloudVAE, VAELoss, chamfer_distance
-from mace.training.loop import RunState, finish, prepare_run, run_loop
+from mace.training.loop import RunState, done_line, finish, prepare_run, run_loop
 
 #: Iterations of the shipped "boxes" prior (fits in about an hour on 2 CPU cores).
 BOXES_ITERATIONS = 8368
@@ -471,11 +471,11 @@ def train_vae(
 
 def vae_summary(result: Any) -> str:
     """The closing line of ``mace train`` for a point-cloud VAE (or the CVAE)."""
-    n = max(len(result.history), 1)
-    return (
-        f"done: {len(result.history)} iterations, {result.train_time_s / 60:.1f} min, "
-        f"{result.train_time_s / n:.3f} s/it, final loss {result.final_loss:.4f}, "
-        f"held-out Chamfer {result.heldout_chamfer}"
+    return done_line(
+        result.history,
+        result.train_time_s,
+        f"final loss {result.final_loss:.4f}",
+        f"held-out Chamfer {result.heldout_chamfer}",
     )
 
 
