@@ -12,6 +12,7 @@ import torch
 import mace
 from mace.models import (
     LatentFlowVAE,
+    LatentKernelVAE,
     LatentMixtureVAE,
     LatentPriorVAE,
     LatentSamples,
@@ -387,6 +388,97 @@ def test_scale_spread_narrows_about_the_means(vae: PointCloudVAE) -> None:
     for bad in (0.0, -1.0, float("inf")):
         with pytest.raises(mace.InputError, match="factor"):
             mix.scale_spread_(bad)
+
+
+# ------------------------------------------------------------------------------ the kernel
+
+
+def test_kernel_puts_a_component_on_each_member(vae: PointCloudVAE) -> None:
+    z, _ = two_mode_population(40)
+    model = LatentKernelVAE(vae, components=40)
+    assert model.initialize_from_(z) is model
+    torch.testing.assert_close(model.means, z)
+    torch.testing.assert_close(model.weights, torch.full((40,), 1 / 40))
+    scott = 40 ** (-1 / (D + 4))
+    torch.testing.assert_close(model.sigmas[0], scott * z.double().std(0, unbiased=False).float())
+    assert torch.equal(model.sigmas[0], model.sigmas[-1])  # one bandwidth
+    model.initialize_from_(z, bandwidth=0.1)
+    torch.testing.assert_close(model.sigmas[3], 0.1 * z.double().std(0, unbiased=False).float())
+    # a density: at a member it is the mean of the kernels there
+    lp = model.latent_log_prob(z[:1])
+    want = torch.distributions.Normal(model.means, model.sigmas).log_prob(z[:1]).sum(1)
+    torch.testing.assert_close(lp, torch.logsumexp(want, 0, keepdim=True) - math.log(40))
+    # more members than components: an evenly spaced K of them; fewer: the rest weigh ~0
+    few = LatentKernelVAE(vae, components=8).initialize_from_(z)
+    torch.testing.assert_close(few.means[0], z[0])
+    torch.testing.assert_close(few.means[-1], z[-1])
+    many = LatentKernelVAE(vae, components=64).initialize_from_(z)
+    assert float(many.weights[40:].detach().sum()) < 1e-6 and torch.equal(many.means[:40], z)
+    with pytest.raises(mace.InputError, match="bandwidth"):
+        model.initialize_from_(z, bandwidth=0.0)
+    with pytest.raises(mace.InputError, match="samples"):
+        model.initialize_from_(z[:0])
+
+
+def test_kernel_starts_as_the_prior(vae: PointCloudVAE) -> None:
+    prior = LatentPriorVAE(vae)
+    model = LatentKernelVAE.from_prior(prior, components=16)
+    assert isinstance(model, LatentKernelVAE) and model.components == 16
+    a = prior.sample(50, generator=torch.Generator().manual_seed(3))
+    b = model.sample(50, generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(a.z, b.z)
+
+
+def test_subset_fits_the_kernel_without_adam_steps(vae: PointCloudVAE, tmp_path) -> None:
+    """Subset simulation's fit of a kernel density is its initialisation (no Adam steps) on
+    every state of the final chains; the check narrows the bandwidth until ≥ 95% of a check
+    draw is at the level, and the fresh draw of the saved model keeps to the event too."""
+    task = _MeanHeight()
+    kw = dict(steps=100, samples=300, batch=64, resample_every=10, quantile=0.1, lr=1e-2,
+              seed=0, progress=False)  # fmt: skip
+    model = LatentKernelVAE(vae, components=1500)  # 300 chains x the last 5 final moves
+    with torch.no_grad():
+        start = task.score(model.sample(2000, generator=torch.Generator().manual_seed(0)))
+    level = float(start.quantile(0.98))
+    kw.update(level=level, simulations=9000)  # room for the final level's 10 moves
+    result = mace.tune(model, task, method="subset", **kw)
+    mixture = mace.tune(LatentMixtureVAE(vae, components=4), task, method="subset", **kw)
+    assert result.reached
+    climb = len(mixture.history) - 100  # the mixture's history has its 100 Adam steps too
+    assert len(result.history) == climb
+    torch.testing.assert_close(result.population[1], mixture.population[1])  # one climb
+    check = result.model_check
+    assert check["narrowed"] and check["acceptance"] >= 0.95, check
+    pop_z = result.population[0].z
+    # a kernel on each state of the last 5 of the final level's 10 moves, the last 300 the
+    # population
+    assert "reached after" in result.message, result.message
+    m = int((result.model.weights.detach() > 1e-5).sum())
+    assert m == 1500, m
+    torch.testing.assert_close(result.model.means[m - 300 : m], pop_z)
+    distinct = len(torch.unique(result.model.means[:m].detach(), dim=0))
+    assert distinct > len(torch.unique(pop_z, dim=0)), distinct  # more members than the last
+    with torch.no_grad():
+        after = task.score(result.model.sample(2000, generator=torch.Generator().manual_seed(1)))
+    assert float((after >= level).float().mean()) >= 0.9
+    result.save(tmp_path / "run")
+    loaded = mace.TuneResult.load(tmp_path / "run", LatentKernelVAE(tiny_vae(), components=1500))
+    assert loaded.model_check == check
+    torch.testing.assert_close(loaded.model.means, result.model.means)
+    torch.testing.assert_close(loaded.model.log_sigmas, result.model.log_sigmas)
+
+
+@pytest.mark.parametrize("name", ["completion", "grasp"])
+def test_the_cloud_domains_fit_a_kernel_by_default(name: str) -> None:
+    d = mace.domains.get(name)
+    prior = LatentPriorVAE(tiny_vae())
+    model = d.subset_model(prior)
+    assert type(model) is LatentKernelVAE and model.components == 5 * d.schedule.samples
+    assert model.vae is prior.vae
+    mixture = d.configured(subset_fit="mixture", components=3).subset_model(prior)
+    assert type(mixture) is LatentMixtureVAE and mixture.components == 3
+    with pytest.raises(mace.InputError, match="subset_fit"):
+        d.configured(subset_fit="kde")
 
 
 # ------------------------------------------------------------------------------ the flow

@@ -193,20 +193,34 @@ def save_clouds(samples: Any, out: Path, ply: int = 8) -> list[str]:
     return files
 
 
+#: The models ``method="subset"`` of the point-cloud domains can fit (``subset_fit``).
+SUBSET_FITS = ("kernel", "mixture")
+#: The kernel's components per subset-simulation sample: each chain's states in the second
+#: half of the final level's moves (``moves`` = 5, :func:`mace.tune`'s default); more are
+#: thinned evenly.
+KERNEL_STATES = 5
+
+
 class CloudDomainMixin:
     """What the point-cloud domains (completion, grasp) share on top of :class:`Domain`:
-    ``method="subset"`` fits an 8-component latent mixture (``components``), and a
-    population's figures include its diversity. Mix in before ``Domain``; the domain
-    dataclass declares the ``components: int`` field."""
+    ``method="subset"`` fits a kernel density over its population (``subset_fit="kernel"``,
+    one component per member, :class:`mace.models.LatentKernelVAE`) or a latent mixture of
+    ``components`` Gaussians (``subset_fit="mixture"``), and a population's figures include
+    its diversity. Mix in before ``Domain``; the domain dataclass declares the
+    ``subset_fit: str`` and ``components: int`` fields."""
 
+    subset_fit: str
     components: int
 
     def subset_model(self, prior: Any) -> Any:
-        from mace.models import LatentMixtureVAE, LatentPriorVAE
+        from mace.models import LatentKernelVAE, LatentMixtureVAE, LatentPriorVAE
 
-        if isinstance(prior, LatentPriorVAE):
-            return LatentMixtureVAE.from_prior(prior, components=self.components)
-        return prior
+        if not isinstance(prior, LatentPriorVAE):
+            return prior
+        if self.subset_fit == "kernel":  # a component for each state of the final chains
+            k = KERNEL_STATES * self.schedule.samples  # type: ignore[attr-defined]
+            return LatentKernelVAE.from_prior(prior, components=k)
+        return LatentMixtureVAE.from_prior(prior, components=self.components)
 
     def view_samples(self, samples: Any, observation: Any, cap: bool = True) -> dict[str, Any]:
         from mace.view._data import MAX_VIEW_SAMPLES

@@ -29,7 +29,16 @@ Then the tuned model is fitted to the final population by its own log-likelihood
 same Adam steps MACE makes on its elites: ``steps`` steps of −mean log p(x) on minibatches
 of ⌊quantile · batch⌋ population members (at least 1), at the schedule's learning rate. A
 model with an ``initialize_from_(samples)`` method is initialised from the population first
-(the Gaussians: their maximum-likelihood moments; a latent mixture: k-means).
+(the Gaussians: their maximum-likelihood moments; a latent mixture: k-means). A model whose
+``fitted_by_initialization`` is True is fitted by that alone, with no Adam steps, and from
+more than the population: from its samples of the states the chains passed through in the
+second half of the final level's 2·``moves`` moves (``moves`` batches of N, the last of them
+the population; each move leaves the conditional invariant, so every state is a sample of
+it, correlated with its chain's others; the first half is left out, its chains still close
+to the copies of the survivors they started from). That is the kernel density
+:class:`~mace.models.LatentKernelVAE`, one component on each state, which the point-cloud
+domains fit by default. A kernel on the N final states alone is, at the small bandwidth that
+keeps it in a thin event, close to resampling N points with replacement.
 
 Last, the fit is checked against the task (:meth:`Subset.check`): a draw of
 ``check_samples`` from the fitted model (one fixed noise, so that every round sees the same
@@ -100,6 +109,14 @@ MAX_NOISE_DIM = 10**6
 #: :data:`mace.inference.protocols.MAX_SAMPLES`, a bound on what is allocated before
 #: anything is checked).
 MAX_NOISE = MAX_SAMPLES
+
+
+def fitted_by_initialization(model: Any) -> bool:
+    """Whether ``initialize_from_(population)`` is the model's whole fit (a kernel density,
+    :class:`~mace.models.LatentKernelVAE`): then the fit makes no Adam steps."""
+    return getattr(model, "fitted_by_initialization", False) is True and callable(
+        getattr(model, "initialize_from_", None)
+    )
 
 
 def has_noise_map(model: Any) -> bool:
@@ -186,6 +203,9 @@ class Subset:
         #: set by :func:`mace.tune`: ``guard["sigint"]`` is True once Ctrl-C was pressed
         self.guard = {"sigint": False}
         self.population: tuple[Any, Tensor] | None = None
+        #: the noise of the chains after each move of the final level's second half, kept
+        #: for a model fitted by its initialisation (a kernel density over all of them)
+        self.states: list[Tensor] = []
         self.t = dict.fromkeys(("sample", "score", "log_prob", "optimizer"), 0.0)
         self.t_total = 0.0
         self._t0 = 0.0
@@ -285,9 +305,10 @@ class Subset:
             eps, s = eps[start], s[start]
             x = x[start.to(index_device(x))]
             final = gamma >= self.level
+            keep_states = final and fitted_by_initialization(self.model)
             # the final population is the answer: twice the moves, to decorrelate the chains
             # that started from the same survivor
-            for _ in range(2 * self.moves if final else self.moves):
+            for move in range(2 * self.moves if final else self.moves):
                 if self.sims + n > self.budget:
                     self.message = (
                         f"level not reached: final level {gamma:.4g} < level "
@@ -308,6 +329,8 @@ class Subset:
                 s = torch.where(acc, sp, s)
                 idx = torch.where(acc, torch.arange(n) + n, torch.arange(n))
                 x = concat([x, xp])[idx.to(index_device(x))]
+                if keep_states and move >= self.moves:  # the kernel's members
+                    self.states.append(eps)
                 if not self._record(x, s, gamma, rate):
                     self._finish(x, s, eps)
                     return
@@ -338,6 +361,12 @@ class Subset:
         if m == 0:
             return
         init = getattr(self.model, "initialize_from_", None)
+        if fitted_by_initialization(self.model):  # a kernel density: its members are the fit
+            if self.states:  # the model's samples of every state of the final chains
+                with torch.no_grad():
+                    pop = self.model.sample_from_noise(torch.cat(self.states))
+            init(pop)
+            return
         if callable(init):
             init(pop)
         opt = adam(self.params, self.lr)
@@ -467,7 +496,8 @@ class Subset:
         from tqdm.auto import tqdm
 
         self._t0 = time.perf_counter()
-        total = self.budget // self.n + self.steps + 1
+        steps = 0 if fitted_by_initialization(self.model) else self.steps
+        total = self.budget // self.n + steps + 1
         bar = tqdm(total=total, desc="mace[subset]", disable=not self.progress, dynamic_ncols=True)
         try:
             with seeded(self.seed, self.device):

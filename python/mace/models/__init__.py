@@ -3,7 +3,7 @@
 from mace.models.autoregressive import AutoregressiveIK, ik_training_data
 from mace.models.cvae import ContactCVAE
 from mace.models.gaussian import Gaussian, GaussianMixture
-from mace.models.latent_mixture import LatentFlowVAE, LatentMixtureVAE
+from mace.models.latent_mixture import LatentFlowVAE, LatentKernelVAE, LatentMixtureVAE
 from mace.models.vae import LatentPriorVAE, LatentSamples, PointCloudVAE
 
 __all__ = [
@@ -12,6 +12,7 @@ __all__ = [
     "Gaussian",
     "GaussianMixture",
     "LatentFlowVAE",
+    "LatentKernelVAE",
     "LatentMixtureVAE",
     "LatentPriorVAE",
     "LatentSamples",

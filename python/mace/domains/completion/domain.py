@@ -39,6 +39,7 @@ from mace.data.io import LargeCloudWarning, subsample
 from mace.domains import _objects
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import (
+    SUBSET_FITS,
     CloudDomainMixin,
     cloud_metrics,
     observation_rngs,
@@ -165,8 +166,11 @@ class CompletionDomain(CloudDomainMixin, Domain):
     Attributes:
         k, tau: of the Chamfer score (seed: 5, 0.1).
         draws: samples drawn per model for the metrics.
-        components: latent mixture components of the model ``method="subset"`` fits to
-            its population (:meth:`subset_model`).
+        subset_fit: the model ``method="subset"`` fits to its population
+            (:meth:`subset_model`): ``"kernel"`` (the default), a kernel density with one
+            component per member (:class:`mace.models.LatentKernelVAE`), or ``"mixture"``,
+            a latent mixture of ``components`` Gaussians fitted by k-means and Adam steps.
+        components: the mixture's components when ``subset_fit="mixture"``.
         observation: ``"cut"`` (the seed's plane cuts) or ``"view"`` (depth-camera views)
             for the held-out observations.
         free_space: whether a view's task uses the free space in front of the measured
@@ -183,6 +187,7 @@ class CompletionDomain(CloudDomainMixin, Domain):
     k: int = 5
     tau: float = 0.1
     draws: int = 256
+    subset_fit: str = "kernel"
     components: int = 8
     #: The prior: the shipped ``"boxes"`` or a shape prior's file (``mace train shapes``'
     #: ``OUT/shapes.pt``; ``--prior PATH``), :func:`mace.priors.load`.
@@ -210,6 +215,7 @@ class CompletionDomain(CloudDomainMixin, Domain):
         for name in ("k", "draws", "components"):
             v.positive_int(name, getattr(self, name))
         v.positive_real("tau", self.tau)
+        v.choice("subset_fit", self.subset_fit, SUBSET_FITS)
         v.choice("observation", self.observation, ("cut", "view"))
         if not isinstance(self.free_space, (bool, np.bool_)):
             raise v.fail("free_space", "True or False", self.free_space)

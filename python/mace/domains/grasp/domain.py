@@ -34,6 +34,7 @@ from mace._samples import points_of
 from mace.domains import _objects
 from mace.domains._base import Domain, Observation, Run, file_part
 from mace.domains._common import (
+    SUBSET_FITS,
     CloudDomainMixin,
     cloud_metrics,
     count_arg,
@@ -89,8 +90,11 @@ class GraspDomain(CloudDomainMixin, Domain):
         layouts: finger layouts of the observations (``"default"``, ``"ood"``).
         draws: samples drawn per model for the metrics.
         radius: finger radius.
-        components: latent mixture components of the model ``method="subset"`` fits to
-            its population (:meth:`subset_model`).
+        subset_fit: the model ``method="subset"`` fits to its population
+            (:meth:`subset_model`): ``"kernel"`` (the default), a kernel density with one
+            component per member (:class:`mace.models.LatentKernelVAE`), or ``"mixture"``,
+            a latent mixture of ``components`` Gaussians fitted by k-means and Adam steps.
+        components: the mixture's components when ``subset_fit="mixture"``.
     """
 
     name: ClassVar[str] = "grasp"
@@ -103,6 +107,7 @@ class GraspDomain(CloudDomainMixin, Domain):
 
     layouts: tuple[str, ...] = ("default",)
     draws: int = 64
+    subset_fit: str = "kernel"
     components: int = 8
     #: The prior: the shipped ``"airplanes"`` or a shape prior's file (``mace train shapes``'
     #: ``OUT/shapes.pt``; ``--prior PATH``), :func:`mace.priors.load`.
@@ -119,6 +124,7 @@ class GraspDomain(CloudDomainMixin, Domain):
             v.choice("layouts", layout, LAYOUTS)
         v.positive_int("draws", self.draws)
         v.positive_int("components", self.components)
+        v.choice("subset_fit", self.subset_fit, SUBSET_FITS)
         v.positive_real("radius", self.radius)
 
     def label(self, method: str) -> str:
