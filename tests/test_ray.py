@@ -13,44 +13,28 @@ network namespace can be made; the serial path has its own tests (``test_campaig
 
 from __future__ import annotations
 
-import importlib.util
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import _netns
 import pytest
 
 HERE = Path(__file__).resolve().parent
 FILES = sorted(p.name for p in (HERE / "on_ray").glob("test_*.py"))
 
 
-def _namespace_command() -> list[str] | None:
-    """The command prefix that runs in a fresh network namespace, or None."""
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return None
-    for prefix in (["unshare", "-n"], ["unshare", "-rn"]):
-        probe = subprocess.run(
-            [*prefix, "sh", "-c", "ip link set lo up"], capture_output=True, timeout=30
-        )
-        if probe.returncode == 0:
-            return prefix
-    return None
-
-
 def ray_installed() -> bool:
-    """Whether the real Ray package is importable: a module with a file of its own, not a
-    folder of the same name on ``sys.path`` read as a namespace package."""
-    spec = importlib.util.find_spec("ray")
-    return spec is not None and spec.origin is not None and spec.has_location
+    """Whether the real Ray package is importable (not a namespace folder named ray)."""
+    return _netns.installed("ray")
 
 
 @pytest.fixture(scope="module")
 def namespace() -> list[str]:
     if not ray_installed():
         pytest.skip("Ray is not installed: pip install 'mace[ray]'")
-    prefix = _namespace_command()
+    prefix = _netns.namespace_command()
     if prefix is None:
         pytest.skip("cannot make a private network namespace here (unshare -n / ip)")
     return prefix

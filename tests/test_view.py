@@ -11,7 +11,6 @@ one is missing or no network namespace can be made. By hand::
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -20,6 +19,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import _netns
 import _view_folders
 import numpy as np
 import pytest
@@ -138,31 +138,14 @@ def test_without_viser_the_reader_still_works(completion, monkeypatch):
 FILES = sorted(p.name for p in (HERE / "on_view").glob("test_*.py"))
 
 
-def _installed(name: str) -> bool:
-    spec = importlib.util.find_spec(name)
-    return spec is not None and spec.origin is not None
-
-
-def _namespace_command() -> list[str] | None:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return None
-    for prefix in (["unshare", "-n"], ["unshare", "-rn"]):
-        probe = subprocess.run(
-            [*prefix, "sh", "-c", "ip link set lo up"], capture_output=True, timeout=30
-        )
-        if probe.returncode == 0:
-            return prefix
-    return None
-
-
 @pytest.fixture(scope="module")
 def namespace() -> list[str]:
     for name in ("viser", "playwright"):
-        if not _installed(name):
+        if not _netns.installed(name):
             pytest.skip(f'{name} is not installed: pip install "mace[view]"')
     if not (os.environ.get("MACE_CHROMIUM") or shutil.which("chromium")):
         pytest.skip("Chromium is not installed: apt-get install chromium")
-    prefix = _namespace_command()
+    prefix = _netns.namespace_command()
     if prefix is None:
         pytest.skip("cannot make a private network namespace here (unshare -n / ip)")
     return prefix
