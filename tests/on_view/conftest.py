@@ -8,7 +8,8 @@ private network namespace (``unshare -n``, loopback up) with ``MACE_VIEW_NETNS=1
     unshare -n sh -c 'ip link set lo up && MACE_VIEW_NETNS=1 python -m pytest tests/on_view'
 
 ``MACE_VIEW_SHOTS=DIR`` saves one screenshot per domain there (``view-<domain>.png``);
-``MACE_VIEW_REPORT=FILE`` writes the measured times (JSON).
+``MACE_VIEW_REPORT=FILE`` writes the measured times (JSON); ``MACE_VIEW_GL=llvmpipe`` draws
+with Mesa's software OpenGL instead of Chromium's SwiftShader.
 """
 
 from __future__ import annotations
@@ -28,8 +29,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/_view_f
 pytest.importorskip("viser", reason='viser is not installed: pip install "mace[view]"')
 pytest.importorskip("playwright", reason='Playwright is not installed: pip install "mace[view]"')
 
-#: Chromium's flags: no sandbox (root in CI), software WebGL (no GPU in CI).
-CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+#: Chromium's flags by WebGL rasteriser (``MACE_VIEW_GL``; no GPU in CI, so both draw on
+#: the CPU): Chromium's own SwiftShader (the default), or Mesa's llvmpipe through ANGLE's
+#: OpenGL ES backend on EGL (Debian's ``libgl1-mesa-dri``), the software OpenGL of a Linux
+#: desktop without a GPU driver. No sandbox: CI runs as root.
+GL_ARGS = {
+    "swiftshader": ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+    "llvmpipe": ["--use-angle=gl-egl", "--use-gl=angle", "--enable-gpu", "--ignore-gpu-blocklist"],
+}
+GL = os.environ.get("MACE_VIEW_GL", "swiftshader")
+if GL not in GL_ARGS:
+    raise pytest.UsageError(f"MACE_VIEW_GL={GL!r}: expected one of {', '.join(GL_ARGS)}")
+CHROMIUM_ARGS = ["--no-sandbox", *GL_ARGS[GL]]
 
 
 def chromium_path() -> str | None:

@@ -166,43 +166,82 @@ def test_cli_opens_the_folder(browser, folders, measured):
         proc.wait(timeout=20)
 
 
+#: The WebGL renderer's name (which rasteriser drew the frames).
+RENDERER_JS = """() => { const g = document.createElement('canvas').getContext('webgl2');
+  if (!g) return 'no WebGL 2'; const e = g.getExtension('WEBGL_debug_renderer_info');
+  return e ? g.getParameter(e.UNMASKED_RENDERER_WEBGL) : g.getParameter(g.RENDERER); }"""
+
+
+def orbit(page: Any) -> np.ndarray:
+    """Drag the camera around for about 2 s; the frame times (ms) while it moved."""
+    page.mouse.move(300, 350)
+    page.mouse.down()
+    t0 = page.evaluate("() => performance.now()")
+    for i in range(60):  # orbit the camera: every frame is redrawn
+        page.mouse.move(300 + 4 * i, 350 + (i % 10))
+        time.sleep(0.03)
+    t1 = page.evaluate("() => performance.now()")
+    page.mouse.up()
+    t = np.array(page.evaluate("() => window.__frames"))
+    t = t[(t > t0 + 300) & (t <= t1)]  # after the first 0.3 s of the drag
+    return np.diff(t)
+
+
+def frame_figures(ft: np.ndarray) -> dict[str, float]:
+    return {
+        "frames": int(len(ft)),
+        "median ms": float(np.median(ft)),
+        "p95 ms": float(np.percentile(ft, 95)),
+        "fps (median)": float(1000 / np.median(ft)),
+    }
+
+
 def test_frame_time_of_64_samples_of_2048_points(browser, folders, measured):
+    """Orbiting the camera over every MACE sample (64 x 2048 points): with the whole cloud
+    drawn in every frame, and with its stand-in while the camera moves (mace.view._lod)."""
     viewer = view.open_view(folders["completion"], port=0)
     try:
         x = viewer.data.arrays["samples.mace"]
         assert x.shape == (64, 2048, 3)
-        h = viewer.server.scene._handle_from_node_name["/m_mace/all"]
-        h.visible = True  # every MACE sample: 131,072 points
-        assert len(h.points) == 64 * 2048
+        nodes = viewer.server.scene._handle_from_node_name
+        viewer._gui["layer:MACE all 64, coloured by score"].value = True
+        assert nodes["/m_mace/all"].visible and len(nodes["/m_mace/all"].points) == 64 * 2048
+        assert len(nodes["/m_mace/all_moving"].points) == 8_192
         page = new_page(browser)
         try:
             open_page(page, viewer.url)
             wait_client(viewer)
             wait_drawn(page)
+            measured["webgl renderer"] = page.evaluate(RENDERER_JS)
             page.evaluate(
-                """() => { window.__ft = []; let last = performance.now();
-                  const f = (now) => { window.__ft.push(now - last); last = now;
-                    if (window.__ft.length < 400) requestAnimationFrame(f); };
+                """() => { window.__frames = [];
+                  const f = (now) => { window.__frames.push(now); requestAnimationFrame(f); };
                   requestAnimationFrame(f); }"""
             )
-            page.mouse.move(300, 350)
-            page.mouse.down()
-            t0 = time.perf_counter()
-            for i in range(60):  # orbit the camera: every frame is redrawn
-                page.mouse.move(300 + 4 * i, 350 + (i % 10))
-                time.sleep(0.03)
-            page.mouse.up()
-            time.sleep(0.5)
-            ft = np.array(page.evaluate("() => window.__ft.slice(2)"))
-            elapsed = time.perf_counter() - t0
+            viewer.lod.enabled = False
+            whole = orbit(page)
+            time.sleep(1.0)
+            viewer.lod.enabled = True
+            swaps = viewer.lod.swaps
+            lod = orbit(page)
+            swaps = viewer.lod.swaps - swaps
+            assert swaps >= 1  # the camera updates reached the server
+            time.sleep(2.0)
+            assert not viewer.lod.moving and nodes["/m_mace/all"].visible  # whole at rest
+            assert not nodes["/m_mace/all_moving"].visible
+            t0 = page.evaluate("() => performance.now()")
+            time.sleep(1.5)
+            t = np.array(page.evaluate("() => window.__frames"))
+            rest = np.diff(t[t > t0])  # the camera still, the whole cloud shown
         finally:
             page.close()
-        assert len(ft) >= 10, f"only {len(ft)} frames in {elapsed:.1f} s"
-        measured["frame time 64x2048"] = {
-            "frames": int(len(ft)),
-            "median ms": float(np.median(ft)),
-            "p95 ms": float(np.percentile(ft, 95)),
-            "fps (median)": float(1000 / np.median(ft)),
+        assert len(whole) >= 5 and len(lod) >= 5, (len(whole), len(lod))
+        measured["frame time 64x2048"] = frame_figures(whole)
+        if len(rest) >= 2:
+            measured["frame time 64x2048, at rest"] = frame_figures(rest)
+        measured["frame time 64x2048, stand-in while moving"] = {
+            **frame_figures(lod),
+            "swaps": swaps,
         }
     finally:
         viewer.stop()

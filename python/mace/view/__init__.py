@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from mace.view._data import MAX_VIEW_SAMPLES, ViewData, load, write_view
+from mace.view._lod import MotionLod
 
 __all__ = ["MAX_VIEW_SAMPLES", "ViewData", "Viewer", "load", "open_view", "write_view"]
 
@@ -105,6 +106,7 @@ class Viewer:
         self._gui: dict[str, Any] = {}
         self._urdf: Any = None
         self._layers: dict[str, list[str]] = {}
+        self.lod = MotionLod(self.server)
         self._build()
         self.ready_s = time.perf_counter() - t0
         self.ready_cpu_s = time.process_time() - c0
@@ -131,6 +133,7 @@ class Viewer:
 
     def stop(self) -> None:
         """Stop the server."""
+        self.lod.stop()
         self.server.stop()
 
     # ------------------------------------------------------------------ scene
@@ -141,17 +144,16 @@ class Viewer:
         with folder if folder is not None else _null():
             box = gui.add_checkbox(name, visible)
 
-        @box.on_update
-        def _(_: Any) -> None:
+        def show(value: bool) -> None:
             for n in nodes:
                 h = self.server.scene._handle_from_node_name.get(n)
-                if h is not None:
-                    h.visible = box.value
+                if n in self.lod.clouds:  # a big cloud: its stand-in while the camera moves
+                    self.lod.show(n, value)
+                elif h is not None:
+                    h.visible = value
 
-        for n in nodes:
-            h = self.server.scene._handle_from_node_name.get(n)
-            if h is not None:
-                h.visible = visible
+        box.on_update(lambda _: show(box.value))
+        show(visible)
         self._gui[f"layer:{name}"] = box
 
     def _build(self) -> None:
@@ -167,6 +169,14 @@ class Viewer:
             pts = [a for k, a in d.arrays.items() if k in ("observation", "truth", "contacts")]
             pts += [d.arrays[f"samples.{m}"][0] for m in d.methods[:1]]
         self._aim(np.concatenate([np.asarray(p, np.float64).reshape(-1, 3) for p in pts]))
+        if self.lod.clouds:  # big clouds: their stand-ins while the camera moves
+            box = self.server.gui.add_checkbox("fewer points while the camera moves", True)
+
+            @box.on_update
+            def _(_: Any) -> None:
+                self.lod.enabled = bool(box.value)
+
+            self._gui["lod"] = box
 
     def _aim(self, points: np.ndarray) -> None:
         """Point the initial camera at ``points`` from above and to the side."""
@@ -293,6 +303,7 @@ class Viewer:
         )
         allc = np.repeat(colours, p, axis=0)
         scene.add_point_cloud(f"{base}/all", x.reshape(-1, 3), allc, point_size=size * 0.6)
+        self.lod.add(f"{base}/all", x.reshape(-1, 3), allc, size * 0.6)
         self._layer(label, [f"{base}/sample"], visible, folder)
         self._layer(f"{label} best (score {s[best]:.3f})", [f"{base}/best"], False, folder)
         self._layer(f"{label} all {n}, coloured by score", [f"{base}/all"], False, folder)
@@ -317,6 +328,7 @@ class Viewer:
             scene.add_point_cloud(
                 f"{base}/population", pop[:k].reshape(-1, 3), pc, point_size=size * 0.6
             )
+            self.lod.add(f"{base}/population", pop[:k].reshape(-1, 3), pc, size * 0.6)
             self._layer(f"{label} population ({len(pop)})", [f"{base}/population"], False, folder)
 
     # ------------------------------------------------------------------ reach
