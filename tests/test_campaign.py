@@ -432,9 +432,24 @@ def test_a_sigint_during_the_set_up_gives_an_interrupted_result() -> None:
     assert result.interrupted and len(result.history) == 0 and result.model is not None
 
 
+def _sigint_once_tune_runs(delay: float) -> threading.Thread:
+    """A thread that sends SIGINT ``delay`` s after ``mace.tune`` put in its handler (so that
+    on a loaded machine the signal cannot land before the call, in the test itself)."""
+    before = signal.getsignal(signal.SIGINT)
+
+    def fire() -> None:
+        t0 = time.monotonic()
+        while signal.getsignal(signal.SIGINT) is before and time.monotonic() - t0 < 60:
+            time.sleep(0.001)
+        time.sleep(delay)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    return threading.Thread(target=fire, daemon=True)
+
+
 @pytest.mark.parametrize("delay", [0.01, 0.05, 0.2, 0.5])
 def test_a_sigint_at_any_moment_gives_an_interrupted_result(delay: float) -> None:
-    timer = threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT))
+    timer = _sigint_once_tune_runs(delay)
     timer.start()
     try:
         result = mace.tune(Gaussian(2), Slow((1.0, 0.0)), **SLOW_RUN)

@@ -416,6 +416,9 @@ def test_kernel_puts_a_component_on_each_member(vae: PointCloudVAE) -> None:
     assert float(many.weights[40:].detach().sum()) < 1e-6 and torch.equal(many.means[:40], z)
     with pytest.raises(mace.InputError, match="bandwidth"):
         model.initialize_from_(z, bandwidth=0.0)
+    with pytest.raises(mace.InputError, match="chain_moves"):
+        LatentKernelVAE(vae, components=8, chain_moves=-1)
+    assert LatentKernelVAE(vae, components=8, chain_moves=0).chain_moves == 0
     with pytest.raises(mace.InputError, match="samples"):
         model.initialize_from_(z[:0])
 
@@ -436,33 +439,35 @@ def test_subset_fits_the_kernel_without_adam_steps(vae: PointCloudVAE, tmp_path)
     task = _MeanHeight()
     kw = dict(steps=100, samples=300, batch=64, resample_every=10, quantile=0.1, lr=1e-2,
               seed=0, progress=False)  # fmt: skip
-    model = LatentKernelVAE(vae, components=1500)  # 300 chains x the last 5 final moves
+    # 300 chains x (the last 5 of the final level's moves + 8 moves past the population)
+    model = LatentKernelVAE(vae, components=3900)
     with torch.no_grad():
         start = task.score(model.sample(2000, generator=torch.Generator().manual_seed(0)))
     level = float(start.quantile(0.98))
-    kw.update(level=level, simulations=9000)  # room for the final level's 10 moves
+    kw.update(level=level, simulations=12_000)  # room for the final 10 moves and 8 more
     result = mace.tune(model, task, method="subset", **kw)
     mixture = mace.tune(LatentMixtureVAE(vae, components=4), task, method="subset", **kw)
     assert result.reached
     climb = len(mixture.history) - 100  # the mixture's history has its 100 Adam steps too
-    assert len(result.history) == climb
+    assert len(result.history) == climb + 8  # the kernel's: the 8 moves past the population
     torch.testing.assert_close(result.population[1], mixture.population[1])  # one climb
     check = result.model_check
     assert check["narrowed"] and check["acceptance"] >= 0.95, check
     pop_z = result.population[0].z
-    # a kernel on each state of the last 5 of the final level's 10 moves, the last 300 the
-    # population
+    # a kernel on each state of the last 5 of the final level's 10 moves (the fifth: the
+    # population) and of the 8 moves past it
     assert "reached after" in result.message, result.message
+    assert result.simulations == mixture.simulations + 8 * 300
     m = int((result.model.weights.detach() > 1e-5).sum())
-    assert m == 1500, m
-    torch.testing.assert_close(result.model.means[m - 300 : m], pop_z)
+    assert m == 3900, m
+    torch.testing.assert_close(result.model.means[1200:1500], pop_z)
     distinct = len(torch.unique(result.model.means[:m].detach(), dim=0))
     assert distinct > len(torch.unique(pop_z, dim=0)), distinct  # more members than the last
     with torch.no_grad():
         after = task.score(result.model.sample(2000, generator=torch.Generator().manual_seed(1)))
     assert float((after >= level).float().mean()) >= 0.9
     result.save(tmp_path / "run")
-    loaded = mace.TuneResult.load(tmp_path / "run", LatentKernelVAE(tiny_vae(), components=1500))
+    loaded = mace.TuneResult.load(tmp_path / "run", LatentKernelVAE(tiny_vae(), components=3900))
     assert loaded.model_check == check
     torch.testing.assert_close(loaded.model.means, result.model.means)
     torch.testing.assert_close(loaded.model.log_sigmas, result.model.log_sigmas)
@@ -473,7 +478,8 @@ def test_the_cloud_domains_fit_a_kernel_by_default(name: str) -> None:
     d = mace.domains.get(name)
     prior = LatentPriorVAE(tiny_vae())
     model = d.subset_model(prior)
-    assert type(model) is LatentKernelVAE and model.components == 5 * d.schedule.samples
+    assert type(model) is LatentKernelVAE and model.components == 13 * d.schedule.samples
+    assert model.chain_moves == 8
     assert model.vae is prior.vae
     mixture = d.configured(subset_fit="mixture", components=3).subset_model(prior)
     assert type(mixture) is LatentMixtureVAE and mixture.components == 3

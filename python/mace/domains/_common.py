@@ -196,9 +196,9 @@ def save_clouds(samples: Any, out: Path, ply: int = 8) -> list[str]:
 #: The models ``method="subset"`` of the point-cloud domains can fit (``subset_fit``).
 SUBSET_FITS = ("kernel", "mixture")
 #: The kernel's components per subset-simulation sample: each chain's states in the second
-#: half of the final level's moves (``moves`` = 5, :func:`mace.tune`'s default); more are
-#: thinned evenly.
-KERNEL_STATES = 5
+#: half of the final level's moves (``moves`` = 5, :func:`mace.tune`'s default) and in its
+#: 8 moves past the population (``LatentKernelVAE.chain_moves``); more are thinned evenly.
+KERNEL_STATES = 13
 
 
 class CloudDomainMixin:

@@ -35,7 +35,9 @@ more than the population: from its samples of the states the chains passed throu
 second half of the final level's 2·``moves`` moves (``moves`` batches of N, the last of them
 the population; each move leaves the conditional invariant, so every state is a sample of
 it, correlated with its chain's others; the first half is left out, its chains still close
-to the copies of the survivors they started from). That is the kernel density
+to the copies of the survivors they started from), and of the states of the model's
+``chain_moves`` further moves of the chains past the population (while the budget lasts;
+they are counted in ``simulations`` and the history). That is the kernel density
 :class:`~mace.models.LatentKernelVAE`, one component on each state, which the point-cloud
 domains fit by default. A kernel on the N final states alone is, at the small bandwidth that
 keeps it in a thin event, close to resampling N points with replacement.
@@ -117,6 +119,13 @@ def fitted_by_initialization(model: Any) -> bool:
     return getattr(model, "fitted_by_initialization", False) is True and callable(
         getattr(model, "initialize_from_", None)
     )
+
+
+def chain_moves(model: Any) -> int:
+    """The moves past the population whose states a model fitted by its initialisation
+    also wants (its ``chain_moves``, default 0)."""
+    k = getattr(model, "chain_moves", 0)
+    return k if isinstance(k, int) and not isinstance(k, bool) and k > 0 else 0
 
 
 def has_noise_map(model: Any) -> bool:
@@ -320,30 +329,62 @@ class Subset:
                     self.reached = gamma >= self.level
                     self._finish(x, s, eps)
                     return
-                xi = torch.randn(n, d, generator=gen)
-                prop = math.sqrt(1.0 - self.beta**2) * eps + self.beta * xi
-                xp, sp = self._simulate(prop)
-                acc = sp >= gamma
-                rate = float(acc.double().mean())
-                eps = torch.where(acc[:, None], prop, eps)
-                s = torch.where(acc, sp, s)
-                idx = torch.where(acc, torch.arange(n) + n, torch.arange(n))
-                x = concat([x, xp])[idx.to(index_device(x))]
+                x, eps, s, rate = self._move(gen, x, eps, s, gamma)
                 if keep_states and move >= self.moves:  # the kernel's members
                     self.states.append(eps)
                 if not self._record(x, s, gamma, rate):
                     self._finish(x, s, eps)
                     return
                 bar.update(1)
-                lo, hi = _BETA_RANGE
-                self.beta = float(np.clip(self.beta * math.exp(rate - TARGET_ACCEPTANCE), lo, hi))
+                self._adapt(rate)
             if final:
                 self.reached = True
                 k = len(self.levels)
                 self.message = f"level {self.level:.4g} reached after {k} level{'s' * (k != 1)}"
-                break
+                self._finish(x, s, eps)
+                if keep_states:
+                    self._chain_on(gen, x, eps, s, gamma, bar)
+                return
             gamma = self._quantile_level(s)
         self._finish(x, s, eps)
+
+    def _move(
+        self, gen: torch.Generator, x: Any, eps: Tensor, s: Tensor, gamma: float
+    ) -> tuple[Any, Tensor, Tensor, float]:
+        """One pCN move of every chain at the level ``gamma`` (step 3 of the module doc)."""
+        n = self.n
+        xi = torch.randn(n, self.noise_dim, generator=gen)
+        prop = math.sqrt(1.0 - self.beta**2) * eps + self.beta * xi
+        xp, sp = self._simulate(prop)
+        acc = sp >= gamma
+        rate = float(acc.double().mean())
+        eps = torch.where(acc[:, None], prop, eps)
+        s = torch.where(acc, sp, s)
+        idx = torch.where(acc, torch.arange(n) + n, torch.arange(n))
+        x = concat([x, xp])[idx.to(index_device(x))]
+        return x, eps, s, rate
+
+    def _adapt(self, rate: float) -> None:
+        """β towards an acceptance of :data:`TARGET_ACCEPTANCE`, after the move's row."""
+        lo, hi = _BETA_RANGE
+        self.beta = float(np.clip(self.beta * math.exp(rate - TARGET_ACCEPTANCE), lo, hi))
+
+    def _chain_on(
+        self, gen: torch.Generator, x: Any, eps: Tensor, s: Tensor, gamma: float, bar: Any
+    ) -> None:
+        """The model's ``chain_moves`` more moves of the final chains, past the population,
+        for more members of a kernel density (while the budget lasts)."""
+        for _ in range(chain_moves(self.model)):
+            if self.guard["sigint"]:
+                raise KeyboardInterrupt
+            if self.sims + self.n > self.budget:
+                return
+            x, eps, s, rate = self._move(gen, x, eps, s, gamma)
+            self.states.append(eps)
+            if not self._record(x, s, gamma, rate):
+                return
+            bar.update(1)
+            self._adapt(rate)
 
     def _finish(self, x: Any, s: Tensor, eps: Tensor) -> None:
         final = self.levels[-1] if self.levels else -math.inf
@@ -496,7 +537,8 @@ class Subset:
         from tqdm.auto import tqdm
 
         self._t0 = time.perf_counter()
-        steps = 0 if fitted_by_initialization(self.model) else self.steps
+        kernel = fitted_by_initialization(self.model)
+        steps = chain_moves(self.model) if kernel else self.steps
         total = self.budget // self.n + steps + 1
         bar = tqdm(total=total, desc="mace[subset]", disable=not self.progress, dynamic_ncols=True)
         try:

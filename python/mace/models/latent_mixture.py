@@ -468,9 +468,14 @@ class LatentKernelVAE(LatentMixtureVAE):
     Args:
         vae: the trained VAE (frozen in place).
         components: K, the most members the estimate holds (the states of the subset
-            simulation that fits it: moves·samples; the domains use 5 × their schedule's
-            ``samples``).
+            simulation that fits it: (moves + chain_moves)·samples; the domains use 13 ×
+            their schedule's ``samples``).
         proxy, sigma, min_sigma: as :class:`LatentMixtureVAE`.
+        chain_moves: the moves subset simulation's final chains make past the population
+            to give the estimate more distinct members (a pCN chain stays put on about 70%
+            of its moves, so the states of the final level alone repeat many members; a
+            kernel density on them has an energy distance to the conditional like the
+            population resampled with replacement). Each costs ``samples`` simulations.
     """
 
     #: Subset simulation skips its Adam steps for this model: initialising it is its fit.
@@ -484,8 +489,22 @@ class LatentKernelVAE(LatentMixtureVAE):
         sigma: float | None = None,
         *,
         min_sigma: float | None = None,
+        chain_moves: int = 8,
     ) -> None:
         super().__init__(vae, components, proxy, sigma, min_sigma=min_sigma)
+        #: the moves subset simulation's final chains make past the population for more
+        #: members (each one batch of ``samples`` simulations)
+        self.chain_moves = _validate.nonneg_int("chain_moves", chain_moves)
+
+    @classmethod
+    def from_prior(
+        cls, prior: LatentPriorVAE, components: int = 8, chain_moves: int = 8
+    ) -> LatentKernelVAE:
+        """A kernel density over the same frozen VAE as ``prior``, starting as the prior
+        (see :meth:`LatentMixtureVAE.from_prior`)."""
+        model = super().from_prior(prior, components)
+        model.chain_moves = _validate.nonneg_int("chain_moves", chain_moves)
+        return model  # type: ignore[return-value]
 
     @torch.no_grad()
     def initialize_from_(
