@@ -414,6 +414,7 @@ class Domain:
         ev = Evaluation(self.name, summary, per, len(obs), seeds, kept)
         if verbose:
             print("\n" + ev.tables(), flush=True)
+            print(f"machine: {machine_line()}", flush=True)
         if json_path is not None:
             tmp = json_path.parent / f".{json_path.name}.{os.getpid()}.tmp"
             tmp.write_text(json.dumps(ev.to_dict(), indent=1))
