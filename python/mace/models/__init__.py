@@ -3,7 +3,8 @@
 from mace.models.autoregressive import AutoregressiveIK, ik_training_data
 from mace.models.cvae import ContactCVAE
 from mace.models.gaussian import Gaussian, GaussianMixture
-from mace.models.latent_mixture import LatentFlowVAE, LatentKernelVAE, LatentMixtureVAE
+from mace.models.latent_kernel import LatentKernelVAE
+from mace.models.latent_mixture import LatentFlowVAE, LatentMixtureVAE
 from mace.models.vae import LatentPriorVAE, LatentSamples, PointCloudVAE
 
 __all__ = [
