@@ -195,16 +195,12 @@ def save_clouds(samples: Any, out: Path, ply: int = 8) -> list[str]:
 
 #: The models ``method="subset"`` of the point-cloud domains can fit (``subset_fit``).
 SUBSET_FITS = ("kernel", "mixture")
-#: The kernel's components per subset-simulation sample: each chain's states in the second
-#: half of the final level's moves (``moves`` = 5, :func:`mace.tune`'s default) and in its
-#: 8 moves past the population (``LatentKernelVAE.chain_moves``); more are thinned evenly.
-KERNEL_STATES = 13
 
 
 class CloudDomainMixin:
     """What the point-cloud domains (completion, grasp) share on top of :class:`Domain`:
-    ``method="subset"`` fits a kernel density over its population (``subset_fit="kernel"``,
-    one component per member, :class:`mace.models.LatentKernelVAE`) or a latent mixture of
+    ``method="subset"`` fits a kernel density over its chains' states (``subset_fit="kernel"``,
+    :class:`mace.models.LatentKernelVAE`) or a latent mixture of
     ``components`` Gaussians (``subset_fit="mixture"``), and a population's figures include
     its diversity. Mix in before ``Domain``; the domain dataclass declares the
     ``subset_fit: str`` and ``components: int`` fields."""
@@ -213,12 +209,16 @@ class CloudDomainMixin:
     components: int
 
     def subset_model(self, prior: Any) -> Any:
+        from mace.inference.arguments import DEFAULTS
         from mace.models import LatentKernelVAE, LatentMixtureVAE, LatentPriorVAE
+        from mace.models.latent_kernel import CHAIN_MOVES
 
         if not isinstance(prior, LatentPriorVAE):
             return prior
-        if self.subset_fit == "kernel":  # a component for each state of the final chains
-            k = KERNEL_STATES * self.schedule.samples  # type: ignore[attr-defined]
+        if self.subset_fit == "kernel":
+            # a component for each state the chains keep: the second half of the final
+            # level's 2 * moves moves, then the chain moves past the population
+            k = (DEFAULTS["moves"] + CHAIN_MOVES) * self.schedule.samples  # type: ignore[attr-defined]
             return LatentKernelVAE.from_prior(prior, components=k)
         return LatentMixtureVAE.from_prior(prior, components=self.components)
 

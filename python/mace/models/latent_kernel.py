@@ -4,8 +4,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import torch
 from torch import Tensor
 
@@ -13,7 +11,11 @@ from mace import _validate
 from mace.models.latent_mixture import LatentMixtureVAE, _latents_of
 from mace.models.vae import LatentPriorVAE, LatentSamples, PointCloudVAE
 
-__all__ = ["LatentKernelVAE"]
+__all__ = ["CHAIN_MOVES", "LatentKernelVAE"]
+
+#: The default moves of subset simulation's final chains past the population
+#: (:attr:`LatentKernelVAE.chain_moves`).
+CHAIN_MOVES = 8
 
 
 class LatentKernelVAE(LatentMixtureVAE):
@@ -54,6 +56,7 @@ class LatentKernelVAE(LatentMixtureVAE):
 
     #: Subset simulation skips its Adam steps for this model: initialising it is its fit.
     fitted_by_initialization = True
+    chain_moves: int
 
     def __init__(
         self,
@@ -63,7 +66,7 @@ class LatentKernelVAE(LatentMixtureVAE):
         sigma: float | None = None,
         *,
         min_sigma: float | None = None,
-        chain_moves: int = 8,
+        chain_moves: int = CHAIN_MOVES,
     ) -> None:
         super().__init__(vae, components, proxy, sigma, min_sigma=min_sigma)
         #: the moves subset simulation's final chains make past the population for more
@@ -72,13 +75,14 @@ class LatentKernelVAE(LatentMixtureVAE):
 
     @classmethod
     def from_prior(
-        cls, prior: LatentPriorVAE, components: int = 8, chain_moves: int = 8
+        cls, prior: LatentPriorVAE, components: int = 256, chain_moves: int = CHAIN_MOVES
     ) -> LatentKernelVAE:
         """A kernel density over the same frozen VAE as ``prior``, starting as the prior
         (see :meth:`LatentMixtureVAE.from_prior`)."""
         model = super().from_prior(prior, components)
+        assert isinstance(model, LatentKernelVAE)  # cls(...) in the parent's from_prior
         model.chain_moves = _validate.nonneg_int("chain_moves", chain_moves)
-        return model  # type: ignore[return-value]
+        return model
 
     @torch.no_grad()
     def initialize_from_(
@@ -87,7 +91,8 @@ class LatentKernelVAE(LatentMixtureVAE):
         *,
         bandwidth: float | None = None,
         sigma_floor: float | None = None,
-        **_: Any,
+        iterations: int = 0,
+        seed: int = 0,
     ) -> LatentKernelVAE:
         """Put one component on each member of a population (in place).
 
@@ -98,6 +103,9 @@ class LatentKernelVAE(LatentMixtureVAE):
                 per-dimension standard deviation (default Scott's rule n^(-1/(D+4))).
             sigma_floor: smallest kernel σ (default 0.05 · the initial σ, never below
                 ``min_sigma``), for dimensions along which the population does not vary.
+            iterations, seed: the mixture's k-means settings, unused here (a kernel density
+                has no clustering to run); accepted so that either model takes the same
+                call.
 
         Returns:
             self.
